@@ -1,0 +1,78 @@
+"""Strategy specs (``pure_pursuit``, ``rhc``, ``deceptive``, ``checkpoint:PATH`` ...) -> Strategy objects.
+
+Each entry names a factory ``f(player, settings, scenario) -> Strategy`` by module path, imported
+lazily so the registry stays cheap and the experts/policies modules own their code. Settings are a
+plain mapping validated by the factory (unknown keys fail naming ``<player>.settings.<key>``).
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from typing import Any
+
+from learngame.config import ConfigError, ScenarioConfig, from_dict
+from learngame.strategies.base import Flee, PurePursuit, Strategy
+
+Factory = Callable[[str, dict[str, Any], ScenarioConfig], Strategy]
+
+_REGISTRY: dict[tuple[str, str], Factory | str] = {}
+
+
+def register(player: str, name: str, factory: Factory | str) -> None:
+    """Register ``factory`` (or a lazy ``"module:function"`` path) under ``(player, name)``."""
+    _REGISTRY[(player, name)] = factory
+
+
+def strategy_names(player: str) -> list[str]:
+    return sorted(n for p, n in _REGISTRY if p == player) + ["checkpoint:PATH"]
+
+
+def _no_settings(cls: type[Strategy]) -> Factory:
+    def make(player: str, settings: dict[str, Any], scenario: ScenarioConfig) -> Strategy:
+        if settings:
+            raise ConfigError(f"{player}.settings.{next(iter(settings))}: {cls.__name__} takes no settings")
+        return cls()
+
+    return make
+
+
+register("pursuer", "pure_pursuit", _no_settings(PurePursuit))
+register("evader", "flee", _no_settings(Flee))
+register("pursuer", "rhc", "learngame.experts.strategies:make_rhc_pursuer")
+register("evader", "rhc", "learngame.experts.strategies:make_rhc_evader")
+register("evader", "deceptive", "learngame.experts.strategies:make_deceptive_evader")
+
+
+def make_strategy(
+    player: str, spec: str, settings: dict[str, Any] | None = None, scenario: ScenarioConfig | None = None,
+    device: str = "cpu",
+) -> Strategy:
+    """Build the ``player``'s strategy from a spec string; raises ConfigError naming what is wrong."""
+    settings = dict(settings or {})
+    scenario = scenario or ScenarioConfig()
+    if spec.startswith("checkpoint:"):
+        from learngame.policies.checkpoint import load_policy
+
+        strat = load_policy(spec.split(":", 1)[1], device=device)
+        if strat.player != player:
+            raise ConfigError(f"{player}.strategy: checkpoint holds a {strat.player} policy, not a {player} one")
+        return strat
+    entry = _REGISTRY.get((player, spec))
+    if entry is None:
+        raise ConfigError(f"{player}.strategy: unknown strategy {spec!r} for the {player}; choose from {strategy_names(player)}")
+    if isinstance(entry, str):
+        mod, fn = entry.split(":")
+        entry = getattr(importlib.import_module(mod), fn)
+    strat = entry(player, settings, scenario)
+    if getattr(strat, "player", player) != player:
+        raise ConfigError(f"{player}.strategy: {spec!r} is a {strat.player} strategy")
+    return strat
+
+
+def settings_from(cls: type, player: str, settings: dict[str, Any]) -> Any:
+    """Typed settings dataclass from a mapping, with keys named ``<player>.settings.<key>`` in errors."""
+    cfg = from_dict(cls, settings, f"{player}.settings")
+    if hasattr(cfg, "validate"):
+        cfg.validate(f"{player}.settings")
+    return cfg
