@@ -78,6 +78,14 @@ class ScenarioConfig:
     event_mode: str = "discrete"
     """Referee: ``discrete`` checks sample instants (paper); ``continuous`` detects in-step events."""
 
+    def __post_init__(self) -> None:
+        # Allow ScenarioConfig(rho=[0, -0.35]) in code, as YAML allows.
+        for name in ("rho_bar", "rho"):
+            val = getattr(self, name)
+            if isinstance(val, (list, tuple)):
+                setattr(self, name, VelocitySpec(value=tuple(val)))
+        self.uncertainty = tuple(self.uncertainty)
+
     @property
     def polar(self) -> bool:
         return self.uncertainty[0] in POLAR if self.uncertainty else False

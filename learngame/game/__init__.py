@@ -23,9 +23,9 @@ from learngame.game.sensitivity import (
     integrate_sensitivity,
     rcs,
     relevance,
+    rhc_risk,
     risk_integral,
     risk_rate,
-    rhc_risk,
 )
 
 __all__ = [

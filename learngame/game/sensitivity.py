@@ -174,7 +174,7 @@ def relevance(z: Tensor, name: str = "logistic") -> Tensor:
     try:
         fn = RELEVANCE_FUNCTIONS[name]
     except KeyError:
-        raise ValueError(f"unknown relevance function {name!r}; choose from {sorted(RELEVANCE_FUNCTIONS)}")
+        raise ValueError(f"unknown relevance function {name!r}; choose from {sorted(RELEVANCE_FUNCTIONS)}") from None
     return fn(torch.clamp(z, max=0.0))
 
 
