@@ -7,6 +7,8 @@ from the experts. See README.md for the equation-to-module map.
 
 __version__ = "0.1.0"
 
+from learngame import envs as envs  # noqa: F401, E402  (registers gymnasium ids)
+
 
 def load_policy(path, device="cpu"):
     """Load a learned policy checkpoint as a Strategy (see :mod:`learngame.policies.checkpoint`)."""

@@ -1,0 +1,345 @@
+"""Batched two-player torchrl environment of the pursuit-evasion game (Sec. 5, eqs. pegame_dyn, ter_cond).
+
+:class:`PursuitEvasionEnv` is a *stateless* :class:`torchrl.envs.EnvBase` in the style of torchrl's
+``PendulumEnv``: the scenario parameters live in the TensorDict under ``"params"`` (see
+:mod:`learngame.scenario`) and the referee state under ``"state"``, so a batch of ``B`` different games
+(e.g. sampled from a :class:`~learngame.config.DistributionConfig`) steps at once. Dynamics, events and
+information sets are never re-implemented here: every step calls :func:`learngame.game.referee.referee_step`
+and the observations are built from :func:`learngame.info.pursuer_info` / :func:`learngame.info.evader_info`.
+
+TensorDict layout (batch ``[B]``)::
+
+    ("pursuer", "action")       [B, 2]  any 2-D command; projected onto |u| = u_c (zero -> stand still)
+    ("evader", "action")        [B, 2]  same, onto |v| = v_c
+    ("pursuer", "observation")  [B, 23] flat vector from I_P only (layout: OBS_LAYOUT["pursuer"])
+    ("evader", "observation")   [B, 20] flat vector from I_E only (layout: OBS_LAYOUT["evader"])
+    ("pursuer", "info", k)      the pursuer's information set, k in learngame.info.PURSUER_KEYS (never rho)
+    ("evader", "info", k)       the evader's information set, k in learngame.info.EVADER_KEYS
+    ("pursuer", "reward")       [B, 1]  zero-sum: ("evader", "reward") == -("pursuer", "reward")
+    "done" / "terminated" / "truncated"  [B, 1] shared by both players
+    "outcome" [B] long (learngame.game.events.Outcome), "t_event" [B] (event time, exact in continuous mode)
+    "state"   the referee state (learngame.game.referee.STATE_KEYS; holds the TRUE obstacle x_w)
+    "params"  the scenario (holds the TRUE rho): policies must read the player groups, not these two
+
+Reward (per player, zero-sum). The paper's payoff is the capture time ``J = t_cap`` (eq. tc_cost), which
+the pursuer minimises. The pursuer is charged ``-time_cost * h / t_max`` for every step it plays
+(``h`` = the step's duration, shorter than ``dt`` when a continuous-mode event ends it inside the step) and
+gets a terminal reward when the game ends: ``+1`` for capture, ``-1`` for his own collision with the true
+obstacle, ``+1`` when the evader collides, ``0`` on timeout. The evader receives the negative. With the
+default ``time_cost = 1`` the pursuer's return is ``terminal(outcome) - t_end / t_max``: capture beats
+timeout (``-1``), which beats any pursuer collision (``< -1``). Finished (frozen) games earn ``0``.
+
+Resets: ``reset()`` draws fresh scenarios (from the distribution when one is given, otherwise the fixed
+scenario); ``reset(td)`` with a ``"params"`` entry and no ``"_reset"`` mask starts those scenarios instead
+(stateless style). A ``"_reset"`` mask ``[B, 1]`` (batched auto-reset in ``rollout``/collectors, or a
+manual partial reset) restarts only the masked games, with fresh draws (or the fixed scenario), leaving the
+other games untouched. Every update is out of place, so a rollout can be differentiated
+from its final state back to the first actions.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torch import Tensor
+from torchrl.data.tensor_specs import Categorical, Composite, TensorSpec, Unbounded
+from torchrl.envs.common import EnvBase
+
+from learngame.config import DistributionConfig, GameConfig, ScenarioConfig
+from learngame.game.dynamics import nominal_obstacle, true_obstacle
+from learngame.game.events import Outcome
+from learngame.game.referee import initial_state, referee_step
+from learngame.info import evader_info, pursuer_info
+from learngame.scenario import dtype_of, sample_params, scenario_params
+from learngame.strategies.base import Strategy, unit_heading
+
+PLAYERS = ("pursuer", "evader")
+
+OUTCOME_REWARD = {
+    Outcome.running: 0.0,
+    Outcome.capture: 1.0,
+    Outcome.pursuer_collision: -1.0,
+    Outcome.evader_collision: 1.0,
+    Outcome.timeout: 0.0,
+}
+"""The pursuer's terminal reward per outcome (the evader gets the negative)."""
+
+OBS_LAYOUT: dict[str, tuple[tuple[str, int], ...]] = {
+    "pursuer": (
+        ("x_p", 2), ("x_e", 2), ("x_e - x_p", 2), ("x_w_nom - x_p", 2), ("x_w0", 2), ("rho_bar", 2),
+        ("t", 1), ("u_c", 1), ("v_c", 1), ("eps", 1), ("r_o", 1), ("dt", 1), ("Q", 4), ("polar", 1),
+    ),
+    "evader": (
+        ("x_p", 2), ("x_e", 2), ("x_e - x_p", 2), ("x_w - x_e", 2), ("x_w0", 2), ("rho_bar", 2), ("rho", 2),
+        ("t", 1), ("u_c", 1), ("v_c", 1), ("eps", 1), ("r_o", 1), ("dt", 1),
+    ),
+}
+"""Named slices of the flat observation vectors. ``x_w_nom = x_w0 + rho_bar t`` is the pursuer's own
+estimate of the obstacle (eq. x_dynamics); ``x_w = x_w0 + rho t`` is the true one, known to the evader."""
+
+OBS_DIM = {p: sum(n for _, n in layout) for p, layout in OBS_LAYOUT.items()}
+
+
+def observation_from_info(player: str, info: TensorDictBase) -> Tensor:
+    """Flat observation ``[B, OBS_DIM[player]]`` computed from the player's information set ONLY.
+
+    ``info`` is :func:`learngame.info.pursuer_info` or :func:`~learngame.info.evader_info`; nothing else is
+    read, so the pursuer's vector cannot depend on the true ``rho`` (see the leak test).
+    """
+    x_p, x_e, t = info["x_p"], info["x_e"], info["t"]
+    x_w0, rho_bar = info["x_w0"], info["rho_bar"]
+    scalars = [info[k].unsqueeze(-1) for k in ("t", "u_c", "v_c", "eps", "r_o", "dt")]
+    if player == "pursuer":
+        x_w_nom = nominal_obstacle(x_w0, rho_bar, t)
+        parts = [x_p, x_e, x_e - x_p, x_w_nom - x_p, x_w0, rho_bar, *scalars,
+                 info["Q"].flatten(-2), info["polar"].to(x_p.dtype).unsqueeze(-1)]
+    elif player == "evader":
+        x_w = true_obstacle(x_w0, info["rho"], t)
+        parts = [x_p, x_e, x_e - x_p, x_w - x_e, x_w0, rho_bar, info["rho"], *scalars]
+    else:
+        raise ValueError(f"player must be 'pursuer' or 'evader', got {player!r}")
+    return torch.cat(parts, dim=-1)
+
+
+def project_action(action: Tensor, speed: Tensor) -> Tensor:
+    """Project a 2-D command onto the speed circle ``|a| = speed`` (players choose headings, eq. pegame_dyn).
+
+    Differentiable away from ``a = 0``; a zero command gives zero velocity (the player stands still).
+    """
+    return unit_heading(action, speed)
+
+
+@functools.lru_cache(maxsize=16)
+def _reward_table(dtype: torch.dtype, device: torch.device) -> Tensor:
+    return torch.tensor([OUTCOME_REWARD[Outcome(i)] for i in range(len(Outcome))], dtype=dtype, device=device)
+
+
+def pursuer_reward(state: TensorDictBase, new_state: TensorDictBase, params: TensorDictBase,
+                   time_cost: float = 1.0) -> Tensor:
+    """The pursuer's reward ``[B]`` for the step ``state -> new_state`` (the evader's is its negative).
+
+    ``-time_cost * h / t_max`` for a step played (``h = t_new - t``) plus ``OUTCOME_REWARD`` when the game
+    ends in this step; zero for games that had already ended.
+    """
+    running = state["outcome"] == Outcome.running
+    terminal = _reward_table(params["dt"].dtype, params["dt"].device)[new_state["outcome"]]
+    h = new_state["t"] - state["t"]
+    r = terminal - time_cost * h / params["t_max"]
+    return torch.where(running, r, torch.zeros_like(r))
+
+
+def game_transition(
+    state: TensorDictBase, params: TensorDictBase, u_cmd: Tensor, v_cmd: Tensor, mode: str = "discrete",
+    time_cost: float = 1.0,
+) -> tuple[TensorDictBase, Tensor]:
+    """One step shared by the torchrl env and the gymnasium views: project, referee, reward.
+
+    Returns ``(new_state, pursuer_reward [B])``.
+    """
+    u = project_action(u_cmd, params["u_c"])
+    v = project_action(v_cmd, params["v_c"])
+    new_state = referee_step(state, params, u, v, mode)
+    return new_state, pursuer_reward(state, new_state, params, time_cost)
+
+
+def _leaf_spec(x: Tensor) -> TensorSpec:
+    if x.dtype == torch.bool:
+        return Categorical(2, shape=x.shape, dtype=torch.bool, device=x.device)
+    return Unbounded(shape=x.shape, dtype=x.dtype, device=x.device)
+
+
+def _spec_from_td(td: TensorDictBase) -> Composite:
+    """Unbounded specs (Categorical for booleans) mirroring a TensorDict's structure."""
+    return Composite(
+        {k: _spec_from_td(v) if isinstance(v, TensorDictBase) else _leaf_spec(v) for k, v in td.items()},
+        shape=td.batch_size, device=td.device,
+    )
+
+
+class PursuitEvasionEnv(EnvBase):
+    """Batched two-player pursuit-evasion game with an uncertain moving obstacle (module docstring: layout).
+
+    Args:
+        scenario: the game instance (also the base of a distribution's draws); default ``ScenarioConfig()``.
+        batch_size: number of games ``B`` stepped at once (an int or ``[B]``).
+        distribution: if given, every reset draws scenarios with :func:`learngame.scenario.sample_params`
+            from the env's own ``torch.Generator`` (seeded by ``seed`` / :meth:`set_seed`).
+        params: an explicit params TensorDict ``[B]`` to use instead of ``scenario`` (no distribution);
+            its floating dtype overrides ``dtype``.
+        event_mode: ``"discrete"`` or ``"continuous"``; default the scenario's ``event_mode``.
+        time_cost: weight of the pursuer's per-step time cost (``1`` -> the full horizon costs 1).
+        seed: seed of the env's generator (drawn from torch's global RNG when ``None``).
+        device: where specs and tensors live. Sampling happens on a CPU generator and is moved to
+            ``device``, so the same seed gives the same scenarios on every device.
+        dtype: floating dtype of params, state and observations (``torch.float32`` or ``"float64"``).
+    """
+
+    batch_locked = False
+    _supports_set_state = False
+    rng: torch.Generator | None = None
+
+    def __init__(
+        self,
+        scenario: ScenarioConfig | None = None,
+        *,
+        batch_size: int | Sequence[int] = 1,
+        distribution: DistributionConfig | None = None,
+        params: TensorDictBase | None = None,
+        event_mode: str | None = None,
+        time_cost: float = 1.0,
+        seed: int | None = None,
+        device: str | torch.device | None = None,
+        dtype: torch.dtype | str = torch.float32,
+    ) -> None:
+        device = torch.device(device if device is not None else "cpu")
+        self.scenario = scenario if scenario is not None else ScenarioConfig()
+        self.scenario.validate("scenario")
+        if distribution is not None:
+            distribution.validate("distribution")
+            if params is not None:
+                raise ValueError("params: give either explicit params or a distribution, not both")
+        self.distribution = distribution
+        self.dtype = dtype_of(dtype) if isinstance(dtype, str) else dtype
+        if params is not None:
+            B = int(params.batch_size[0])
+            params = params.to(device)
+            self.dtype = params["dt"].dtype
+        else:
+            B = int(batch_size) if isinstance(batch_size, int) else int(tuple(batch_size)[0])
+        super().__init__(device=device, batch_size=torch.Size([B]))
+        self.event_mode = event_mode if event_mode is not None else self.scenario.event_mode
+        if self.event_mode not in ("discrete", "continuous"):
+            raise ValueError(f"event_mode: must be 'discrete' or 'continuous', got {self.event_mode!r}")
+        self.time_cost = float(time_cost)
+        self._fixed_params = params if params is not None else (
+            scenario_params(self.scenario, B, device, self.dtype) if distribution is None else None
+        )
+        if seed is None:
+            seed = int(torch.empty((), dtype=torch.int64).random_().item())
+        self.set_seed(seed)
+        # specs from a throwaway draw, so the first reset is the seed's first draw
+        self._make_specs(self._fixed_params if self._fixed_params is not None else sample_params(
+            distribution, self.scenario, B, torch.Generator().manual_seed(0), device, self.dtype))
+
+    @classmethod
+    def from_config(cls, cfg: GameConfig, batch_size: int = 1, **kwargs) -> PursuitEvasionEnv:
+        """Env of a :class:`~learngame.config.GameConfig` (scenario, distribution, seed, device, dtype)."""
+        kw = dict(distribution=cfg.distribution, seed=cfg.seed, device=cfg.device, dtype=cfg.dtype)
+        kw.update(kwargs)
+        return cls(cfg.scenario, batch_size=batch_size, **kw)
+
+    # ----------------------------------------------------------------------------------------------
+    def _new_params(self, mask: Tensor | None = None) -> TensorDict:
+        """Fresh params ``[B]``; with a reset ``mask`` only the masked rows are drawn (others are filler)."""
+        if self.distribution is None:
+            return self._fixed_params.clone()
+        B = self.batch_size[0]
+        if mask is None:
+            return sample_params(self.distribution, self.scenario, B, self.rng, self.device, self.dtype)
+        mask = mask.reshape(B)
+        n = int(mask.sum())
+        if n in (0, B):
+            return sample_params(self.distribution, self.scenario, B, self.rng, self.device, self.dtype)
+        drawn = sample_params(self.distribution, self.scenario, n, self.rng, self.device, self.dtype)
+        # row b takes draw number (#masked rows before b): masked rows get distinct draws, in order
+        idx = (torch.cumsum(mask.long(), 0) - 1).clamp_min(0)
+        return drawn[idx]
+
+    def _observe(self, state: TensorDictBase, params: TensorDictBase) -> dict:
+        p_info = pursuer_info(state, params)
+        e_info = evader_info(state, params)
+        return {
+            "state": state,
+            "params": params,
+            "outcome": state["outcome"],
+            "t_event": state["t_event"],
+            ("pursuer", "info"): p_info,
+            ("pursuer", "observation"): observation_from_info("pursuer", p_info),
+            ("evader", "info"): e_info,
+            ("evader", "observation"): observation_from_info("evader", e_info),
+        }
+
+    def _make_specs(self, params: TensorDictBase) -> None:
+        B = self.batch_size
+        sample = TensorDict(self._observe(initial_state(params), params), batch_size=B, device=self.device)
+        obs_spec = _spec_from_td(sample)
+        n_out = len(Outcome)
+        obs_spec["outcome"] = Categorical(n_out, shape=B, dtype=torch.long, device=self.device)
+        obs_spec["state", "outcome"] = Categorical(n_out, shape=B, dtype=torch.long, device=self.device)
+        self.observation_spec = obs_spec
+        self.state_spec = Composite(state=obs_spec["state"].clone(), params=obs_spec["params"].clone(),
+                                    shape=B, device=self.device)
+        self.full_action_spec = Composite(
+            {p: Composite(action=Unbounded(shape=(*B, 2), dtype=self.dtype, device=self.device), shape=B,
+                          device=self.device) for p in PLAYERS},
+            shape=B, device=self.device,
+        )
+        self.full_reward_spec = Composite(
+            {p: Composite(reward=Unbounded(shape=(*B, 1), dtype=self.dtype, device=self.device), shape=B,
+                          device=self.device) for p in PLAYERS},
+            shape=B, device=self.device,
+        )
+        done = Categorical(2, shape=(*B, 1), dtype=torch.bool, device=self.device)
+        self.full_done_spec = Composite(done=done, terminated=done.clone(), truncated=done.clone(), shape=B,
+                                        device=self.device)
+
+    def _set_seed(self, seed: int | None) -> None:
+        rng = torch.Generator(device="cpu")
+        if seed is None:  # a draw from torch's global RNG (which is left otherwise untouched)
+            seed = int(torch.empty((), dtype=torch.int64).random_().item())
+        rng.manual_seed(int(seed))
+        self.rng = rng
+
+    # ----------------------------------------------------------------------------------------------
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        keys = tensordict.keys() if tensordict is not None else ()
+        if "params" in keys and "_reset" not in keys:
+            params = tensordict.get("params")
+        else:
+            params = self._new_params(tensordict.get("_reset") if "_reset" in keys else None)
+        state = initial_state(params)
+        out = self._observe(state, params)
+        false = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
+        out.update(done=false, terminated=false.clone(), truncated=false.clone())
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        params = tensordict.get("params")
+        state = tensordict.get("state")
+        new_state, r_p = game_transition(
+            state, params, tensordict.get(("pursuer", "action")), tensordict.get(("evader", "action")),
+            self.event_mode, self.time_cost,
+        )
+        outcome = new_state["outcome"]
+        truncated = (outcome == Outcome.timeout).unsqueeze(-1)
+        done = (outcome != Outcome.running).unsqueeze(-1)
+        out = self._observe(new_state, params)
+        r_p = r_p.unsqueeze(-1)
+        out.update({("pursuer", "reward"): r_p, ("evader", "reward"): -r_p,
+                    "done": done, "terminated": done & ~truncated, "truncated": truncated})
+        return TensorDict(out, batch_size=tensordict.batch_size, device=self.device)
+
+
+class StrategyPolicy:
+    """Drive both players of a :class:`PursuitEvasionEnv` TensorDict with :class:`Strategy` objects.
+
+    Each strategy sees only its own ``(player, "info")`` entry; games that were just (re)started
+    (``state.step == 0``) trigger ``strategy.reset(info, mask)`` so warm starts are cleared. Usable as
+    ``env.rollout(n, policy=StrategyPolicy(p, e))``.
+    """
+
+    def __init__(self, pursuer: Strategy, evader: Strategy) -> None:
+        self.strategies = {"pursuer": pursuer, "evader": evader}
+
+    def __call__(self, tensordict: TensorDictBase) -> TensorDictBase:
+        fresh = tensordict.get(("state", "step")) == 0
+        any_fresh = bool(fresh.any())
+        for player, strat in self.strategies.items():
+            info = tensordict.get((player, "info"))
+            if any_fresh:
+                strat.reset(info, mask=fresh)
+            tensordict.set((player, "action"), strat(info))
+        return tensordict

@@ -1,0 +1,205 @@
+"""gymnasium single-agent views of the game: ``learngame/Pursuer-v0`` and ``learngame/Evader-v0``.
+
+The agent plays one side; the other side is a configured :class:`~learngame.strategies.base.Strategy`
+(default: the pursuer env plays against ``"flee"``, the evader env against ``"pure_pursuit"``). One game
+(batch of 1) is advanced by the same shared step as the batched torchrl env
+(:func:`learngame.envs.game_env.game_transition`, i.e. :func:`learngame.game.referee.referee_step`), with
+numpy in and out:
+
+- observation: ``Box(-inf, inf, (OBS_DIM[player],), float32)``, built only from the agent's information
+  set (:func:`learngame.envs.game_env.observation_from_info`, layout ``OBS_LAYOUT[player]``);
+- action: ``Box(-1, 1, (2,), float32)``, a heading command projected onto the speed circle ``|u| = u_c``
+  (``|v| = v_c``); a zero command stands still;
+- reward: the agent's side of the zero-sum reward documented in :mod:`learngame.envs.game_env`;
+- ``terminated`` on capture/collision, ``truncated`` on timeout (``t_max``; no extra TimeLimit);
+- ``render_mode="rgb_array"``: a matplotlib (Agg) frame with the paper's colours (pursuer blue, evader red,
+  nominal obstacle blue circle, true obstacle red circle, initial obstacle dashed black).
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+
+from learngame.config import DistributionConfig, ScenarioConfig, from_dict
+from learngame.envs.game_env import OBS_DIM, game_transition, observation_from_info
+from learngame.game.events import EVENTS, Outcome
+from learngame.game.referee import initial_state, obstacles
+from learngame.info import info_for
+from learngame.scenario import dtype_of, sample_params, scenario_params
+from learngame.strategies.base import Strategy
+from learngame.strategies.registry import make_strategy
+
+OPPONENT = {"pursuer": "evader", "evader": "pursuer"}
+
+
+class GameViewEnv(gym.Env):
+    """One player's view of the game against a fixed opponent strategy (base of the two registered envs).
+
+    Args:
+        scenario: a :class:`ScenarioConfig` or a mapping of its fields (``gym.make(..., scenario={...})``).
+        distribution: optional :class:`DistributionConfig` (or mapping): each reset draws a new scenario,
+            seeded from the env's ``np_random`` (so ``reset(seed=s)`` is reproducible).
+        opponent: registry spec (``"flee"``, ``"pure_pursuit"``, ``"rhc"``, ``"checkpoint:PATH"``...) or a
+            :class:`Strategy` instance for the other player.
+        opponent_settings: settings mapping for the opponent spec.
+        event_mode: ``"discrete"``/``"continuous"``; default the scenario's.
+        time_cost: the pursuer's per-step time-cost weight (see :mod:`learngame.envs.game_env`).
+        render_mode: ``None`` or ``"rgb_array"``.
+        dtype: torch dtype of the internal simulation (observations are always float32).
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
+    player: ClassVar[str]
+    default_opponent: ClassVar[str]
+
+    def __init__(
+        self,
+        scenario: ScenarioConfig | dict[str, Any] | None = None,
+        distribution: DistributionConfig | dict[str, Any] | None = None,
+        opponent: str | Strategy | None = None,
+        opponent_settings: dict[str, Any] | None = None,
+        event_mode: str | None = None,
+        time_cost: float = 1.0,
+        render_mode: str | None = None,
+        dtype: torch.dtype | str = torch.float64,
+    ) -> None:
+        if isinstance(scenario, dict):
+            scenario = from_dict(ScenarioConfig, scenario, "scenario")
+        self.scenario = scenario if scenario is not None else ScenarioConfig()
+        self.scenario.validate("scenario")
+        if isinstance(distribution, dict):
+            distribution = from_dict(DistributionConfig, distribution, "distribution")
+        if distribution is not None:
+            distribution.validate("distribution")
+        self.distribution = distribution
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode: must be one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.event_mode = event_mode if event_mode is not None else self.scenario.event_mode
+        if self.event_mode not in ("discrete", "continuous"):
+            raise ValueError(f"event_mode: must be 'discrete' or 'continuous', got {self.event_mode!r}")
+        self.time_cost = float(time_cost)
+        self.dtype = dtype_of(dtype) if isinstance(dtype, str) else dtype
+        self.opponent_player = OPPONENT[self.player]
+        if isinstance(opponent, Strategy):
+            if opponent.player != self.opponent_player:
+                raise ValueError(f"opponent: expected a {self.opponent_player} strategy, got a {opponent.player} one")
+            self.opponent = opponent
+        else:
+            self.opponent = make_strategy(self.opponent_player, opponent or self.default_opponent,
+                                          opponent_settings, self.scenario)
+        self._sign = 1.0 if self.player == "pursuer" else -1.0
+        self._fixed_params = scenario_params(self.scenario, 1, "cpu", self.dtype) if distribution is None else None
+        self._gen = torch.Generator(device="cpu")
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIM[self.player],), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.params = None
+        self.state = None
+        self._trail: list[tuple[np.ndarray, np.ndarray]] = []
+        self._fig = None
+
+    # ----------------------------------------------------------------------------------------------
+    def _obs(self) -> np.ndarray:
+        info = info_for(self.player, self.state, self.params)
+        return observation_from_info(self.player, info)[0].numpy().astype(np.float32)
+
+    def _info(self) -> dict[str, Any]:
+        code = int(self.state["outcome"][0])
+        return {
+            "outcome": EVENTS[code - 1] if code > 0 else "running",
+            "t": float(self.state["t"][0]),
+            "t_event": float(self.state["t_event"][0]),
+        }
+
+    def _record(self) -> None:
+        self._trail.append((self.state["x_p"][0].numpy().copy(), self.state["x_e"][0].numpy().copy()))
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if self.distribution is not None:
+            self._gen.manual_seed(int(self.np_random.integers(2**62)))
+            self.params = sample_params(self.distribution, self.scenario, 1, self._gen, "cpu", self.dtype)
+        else:
+            self.params = self._fixed_params
+        self.state = initial_state(self.params)
+        self.opponent.reset(info_for(self.opponent_player, self.state, self.params))
+        self._trail = []
+        self._record()
+        return self._obs(), self._info()
+
+    def step(self, action: np.ndarray):
+        if self.state is None:
+            raise RuntimeError("call reset() before step()")
+        a = torch.as_tensor(np.asarray(action, dtype=np.float64), dtype=self.dtype).reshape(1, 2)
+        with torch.no_grad():
+            b = self.opponent(info_for(self.opponent_player, self.state, self.params))
+            u, v = (a, b) if self.player == "pursuer" else (b, a)
+            self.state, r_p = game_transition(self.state, self.params, u, v, self.event_mode, self.time_cost)
+        self._record()
+        code = int(self.state["outcome"][0])
+        terminated = code in (Outcome.capture, Outcome.pursuer_collision, Outcome.evader_collision)
+        truncated = code == Outcome.timeout
+        return self._obs(), self._sign * float(r_p[0]), terminated, truncated, self._info()
+
+    # ----------------------------------------------------------------------------------------------
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without render_mode; use render_mode='rgb_array'")
+            return None
+        if self.state is None:
+            raise RuntimeError("call reset() before render()")
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+        from matplotlib.patches import Circle
+
+        if self._fig is None:
+            self._fig = Figure(figsize=(4, 4), dpi=80)
+            FigureCanvasAgg(self._fig)
+        fig = self._fig
+        fig.clear()
+        ax = fig.add_subplot(1, 1, 1)
+        p = self.params
+        r_o = float(p["r_o"][0])
+        w_nom, w_true = (w[0].numpy() for w in obstacles(self.state, p))
+        w0 = p["x_w0"][0].numpy()
+        xp = np.stack([a for a, _ in self._trail])
+        xe = np.stack([b for _, b in self._trail])
+        ax.plot(xp[:, 0], xp[:, 1], "b-", lw=1.5)
+        ax.plot(xe[:, 0], xe[:, 1], "r-", lw=1.5)
+        ax.plot(*xp[-1], "bo", ms=6)
+        ax.plot(*xe[-1], "ro", ms=6)
+        ax.add_patch(Circle(tuple(w0), r_o, fill=False, ls="--", ec="k", lw=1.0))
+        ax.add_patch(Circle(tuple(w_nom), r_o, fill=False, ec="b", lw=1.5))
+        ax.add_patch(Circle(tuple(w_true), r_o, fill=False, ec="r", lw=1.5))
+        pts = np.concatenate([xp, xe, np.stack([w0, w_nom, w_true])])
+        lo, hi = pts.min(0) - r_o - 0.2, pts.max(0) + r_o + 0.2
+        half = float((hi - lo).max()) / 2
+        mid = (lo + hi) / 2
+        ax.set_xlim(mid[0] - half, mid[0] + half)
+        ax.set_ylim(mid[1] - half, mid[1] + half)
+        ax.set_aspect("equal")
+        ax.set_title(f"t = {float(self.state['t'][0]):.2f}  {self._info()['outcome']}", fontsize=9)
+        fig.canvas.draw()
+        return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+
+    def close(self) -> None:
+        self._fig = None
+
+
+class PursuerEnv(GameViewEnv):
+    """``learngame/Pursuer-v0``: the agent is the pursuer (information set I_P), the evader a strategy."""
+
+    player = "pursuer"
+    default_opponent = "flee"
+
+
+class EvaderEnv(GameViewEnv):
+    """``learngame/Evader-v0``: the agent is the evader (information set I_E), the pursuer a strategy."""
+
+    player = "evader"
+    default_opponent = "pure_pursuit"
