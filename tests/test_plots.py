@@ -1,0 +1,188 @@
+"""Figures are produced and show what they should; the RCS field equals the sensitivity module and the paper."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+from tensordict import TensorDict
+
+from learngame.config import load_game_config
+from learngame.game.dynamics import rollout_positions
+from learngame.game.sensitivity import pursuer_rcs
+from learngame.plots import (
+    compare_models,
+    episode_gif,
+    plot_episode,
+    plot_rcs_field,
+    plot_snapshots,
+    rcs_norm_field,
+    render_frame,
+)
+from learngame.scenario import scenario_params
+from learngame.simulate import simulate
+from learngame.strategies.base import Flee, PurePursuit
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+class _Plan(PurePursuit):
+    """Pure pursuit that exposes a 5-step constant-heading look-ahead (for the green curves)."""
+
+    def act(self, info: TensorDict) -> TensorDict:
+        out = super().act(info)
+        out["lookahead"] = rollout_positions(info["x_p"], out["action"].unsqueeze(-2).expand(-1, 5, 2), info["dt"])
+        return out
+
+
+class _FleePlan(Flee):
+    def act(self, info: TensorDict) -> TensorDict:
+        out = super().act(info)
+        out["lookahead"] = rollout_positions(info["x_e"], out["action"].unsqueeze(-2).expand(-1, 5, 2), info["dt"])
+        return out
+
+
+@pytest.fixture(scope="module")
+def default_cfg():
+    return load_game_config(CONFIGS / "default.yaml")
+
+
+@pytest.fixture(scope="module")
+def episodes(default_cfg):
+    params = scenario_params(default_cfg.scenario, 2)
+    plain = simulate(params, PurePursuit(), Flee())
+    planned = simulate(params, _Plan(), _FleePlan())
+    return params, plain, planned
+
+
+def _png(path: Path) -> np.ndarray:
+    data = path.read_bytes()
+    assert data[:8] == PNG_MAGIC and len(data) > 1000
+    return np.asarray(Image.open(path).convert("RGB"))
+
+
+def _green_pixels(img: np.ndarray) -> int:
+    r, g, b = (img[..., i].astype(int) for i in range(3))
+    return int(((g > 100) & (r < 60) & (b < 60)).sum())
+
+
+def test_snapshots_episode_and_gif(tmp_path, episodes):
+    params, plain, planned = episodes
+    a = _png(plot_snapshots(plain, params, 0, [0.4, 1.0, 1.6], tmp_path / "plain.png"))
+    b = _png(plot_snapshots(planned, params, 1, [0.4, 1.0, 1.6], tmp_path / "planned.png", title="x"))
+    assert a.shape[1] > 2 * a.shape[0]  # three panels side by side
+    # the look-ahead plans are drawn green only when the trajectory holds them
+    assert _green_pixels(a) == 0
+    assert _green_pixels(b) > 50
+    e = _png(plot_episode(plain, params, 0, tmp_path / "episode.png"))
+    assert e.shape[2] == 3 and e.std() > 10
+    gif = episode_gif(plain, params, 0, tmp_path / "ep.gif", fps=5)
+    im = Image.open(gif)
+    n_valid = int(plain["step"][0, -1]) + 1
+    assert im.format == "GIF" and im.n_frames == n_valid  # short episode: one frame per sample
+    with pytest.raises(ValueError, match="snapshots"):
+        plot_snapshots(plain, params, 0, [], tmp_path / "none.png")
+    with pytest.raises(ValueError, match="index"):
+        plot_episode(plain, params, 5, tmp_path / "none.png")
+
+
+def test_render_frame_places_players(default_cfg):
+    extent = (-1.0, 5.0, -2.0, 4.0)
+    x_p, x_e = np.array([0.0, 0.0]), np.array([3.0, 0.0])
+    img = render_frame(x_p, x_e, torch.tensor([2.0, 1.15]), torch.tensor([2.0, 0.9]), 0.75, x_w0=[2.0, 1.15],
+                       extent=extent, size=200)
+    assert img.shape == (200, 200, 3) and img.dtype == np.uint8
+
+    def pixel(x):  # data -> (row, col) of the image
+        col = (x[0] - extent[0]) / (extent[1] - extent[0]) * 200
+        row = (extent[3] - x[1]) / (extent[3] - extent[2]) * 200
+        return img[int(row) - 2: int(row) + 3, int(col) - 2: int(col) + 3].reshape(-1, 3).astype(int)
+
+    p, e = pixel(x_p), pixel(x_e)
+    assert ((p[:, 2] > 150) & (p[:, 0] < 80)).any(), "pursuer marker is blue"
+    assert ((e[:, 0] > 150) & (e[:, 2] < 80)).any(), "evader marker is red"
+    far = pixel([-0.5, 3.5])
+    assert (far > 240).all(), "empty space is white"
+    auto = render_frame(x_p, x_e, None, None, 0.75)
+    assert auto.shape == (256, 256, 3)
+
+
+def _logistic_gamma(g: np.ndarray) -> np.ndarray:
+    s = 1.0 / (1.0 + np.exp(-np.minimum(g, 0.0)))
+    return s * (1.0 - s)
+
+
+@pytest.mark.parametrize("model", [("rho_1", "rho_2"), ("rho_1",), ("rho_2",)])
+def test_rcs_field_equals_sensitivity_and_paper(default_cfg, model):
+    sc = default_cfg.scenario
+    t = 10.0
+    f = rcs_norm_field(sc, t, grid=41, uncertainty=model)
+    centre = np.array(sc.x_w0) + t * np.array(sc.rho_bar.cartesian())
+    np.testing.assert_allclose(f["centre"], centre, atol=1e-12)
+    rng = np.random.default_rng(0)
+    idx = rng.integers(0, 41, size=(25, 2))
+    mask = torch.tensor([n in model for n in ("rho_1", "rho_2")], dtype=torch.float64)
+    for i, j in idx:
+        x = torch.tensor([f["x1"][j], f["x2"][i]], dtype=torch.float64)
+        # (a) the sensitivity module called point by point
+        S = pursuer_rcs(x, torch.tensor(centre), torch.tensor(sc.rho_bar.cartesian()), t, sc.r_o)
+        assert f["norm"][i, j] == pytest.approx(float(torch.linalg.vector_norm(S[0] * mask)), rel=1e-12, abs=1e-15)
+        # (b) independent reference: autograd of g(rho) = r_o^2 - |x - (x_w0 + rho t)|^2, logistic relevance
+        rho = torch.tensor(sc.rho_bar.cartesian(), dtype=torch.float64, requires_grad=True)
+        g = sc.r_o**2 - ((x - (torch.tensor(sc.x_w0, dtype=torch.float64) + rho * t)) ** 2).sum()
+        (dg,) = torch.autograd.grad(g, rho)
+        ref = _logistic_gamma(g.detach().numpy()) * np.linalg.norm(dg.numpy() * mask.numpy())
+        assert f["norm"][i, j] == pytest.approx(float(ref), rel=1e-10, abs=1e-15)
+        assert f["inside"][i, j] == (np.linalg.norm(x.numpy() - centre) < sc.r_o)
+
+
+def test_rcs_field_shapes_as_in_paper(default_cfg):
+    """Fig. RCS_norm: concentric contours when both components are uncertain; with rho_1 only, zero on the
+    x_2-axis through the centre, two poles on the x_1-axis, symmetric; rho_2 only is its transpose."""
+    sc = default_cfg.scenario
+    G, c = 61, 30
+    both = rcs_norm_field(sc, 10.0, G, uncertainty=("rho_1", "rho_2"))["norm"]
+    one = rcs_norm_field(sc, 10.0, G, uncertainty=("rho_1",))
+    two = rcs_norm_field(sc, 10.0, G, uncertainty=("rho_2",))["norm"]
+    n1 = one["norm"]
+    assert np.abs(one["x1"][c] - one["centre"][0]) < 1e-12
+    assert np.all(n1[:, c] == 0.0)  # no penalty on the axis of no uncertainty
+    np.testing.assert_allclose(n1, n1[:, ::-1], rtol=1e-9, atol=1e-12)  # symmetric about the x_2-axis
+    np.testing.assert_allclose(n1, n1[::-1, :], rtol=1e-9, atol=1e-12)  # and about the x_1-axis
+    pole = np.unravel_index(np.argmax(np.where(one["inside"], -1, n1)), n1.shape)
+    assert pole[0] == c and pole[1] != c  # poles on the x_1-axis through the centre
+    np.testing.assert_allclose(two, n1.T, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(both, both.T, rtol=1e-9, atol=1e-12)  # radial: depends on the radius only
+    np.testing.assert_allclose(both, both[::-1, ::-1], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(both**2, n1**2 + two**2, rtol=1e-9, atol=1e-12)
+    assert n1.max() > 1.0 and np.all(both >= n1 - 1e-12)
+    # far from the obstacle the relevance (and the field) fades
+    assert both[0, 0] < 1e-3 * both.max()
+
+
+def test_rcs_field_polar_poles(default_cfg):
+    """Eqs. Sg_speed / Sg_heading: speed-only poles along rho_bar, heading-only poles orthogonal to it."""
+    sc = default_cfg.scenario  # rho_bar = [0, -0.25]: heading -90 deg, along the x_2-axis
+    G, c = 41, 20
+    speed = rcs_norm_field(sc, 10.0, G, uncertainty=("speed",))["norm"]
+    heading = rcs_norm_field(sc, 10.0, G, uncertainty=("heading",))["norm"]
+    assert np.abs(speed[c, :]).max() < 1e-12  # vanishes across the velocity (x_1-line through the centre)
+    assert np.abs(heading[:, c]).max() < 1e-12  # vanishes along the velocity
+    np.testing.assert_allclose(heading, 0.25 * speed.T, rtol=1e-6, atol=1e-12)  # |rho| = 0.25 scales dg/dpsi
+
+
+def test_plot_rcs_field_png(tmp_path, default_cfg):
+    sc = default_cfg.scenario
+    img = _png(plot_rcs_field(sc, 10.0, tmp_path / "rcs.png", grid=61, compare=True))
+    assert img.shape[1] > 1.5 * img.shape[0]  # two panels
+    assert compare_models(sc) == [("rho_1", "rho_2"), ("rho_1",)]
+    single = _png(plot_rcs_field(sc, 0.0, tmp_path / "zero.png", grid=21))  # t = 0: the field is zero
+    assert single.size > 0
+    with pytest.raises(ValueError, match="t:"):
+        rcs_norm_field(sc, -1.0)
+    with pytest.raises(ValueError, match="uncertainty"):
+        rcs_norm_field(sc, 1.0, uncertainty=("rho_1", "speed"))
