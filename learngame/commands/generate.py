@@ -1,0 +1,45 @@
+"""``learngame generate``: expert-vs-expert datasets for distillation (see :mod:`trainers.generate`).
+
+Writes chunked tensordict memmaps to ``--out`` (or the config's ``out``); a killed run loses at most the
+chunk in flight and ``--resume`` finishes it. Prints the summary as one JSON line on stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", metavar="FILE", required=True, help="GenerateConfig YAML, e.g. configs/generate.yaml")
+    p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
+                   help="override a config value, e.g. --set episodes=256 --set game.evader.strategy=deceptive")
+    p.add_argument("--out", metavar="DIR", help="dataset folder (overrides the config's out)")
+    p.add_argument("--resume", action="store_true", help="continue the dataset already in the output folder")
+    p.add_argument("--max-chunks", type=int, metavar="K", help="stop after writing K chunks in this call")
+    p.add_argument("--threads", type=int, metavar="N", help="torch.set_num_threads(N) for this run (default: torch's)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="tqdm progress bar with ETA on stderr (default: the config's progress)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from trainers.generate import generate, load_generate_config
+
+    overrides = list(args.overrides)
+    if args.out is not None:
+        overrides.append(f"out={json.dumps(str(args.out))}")
+    if args.progress is not None:
+        overrides.append(f"progress={'true' if args.progress else 'false'}")
+    cfg = load_generate_config(args.config, overrides)
+    if args.threads is not None:
+        if args.threads < 1:
+            raise ValueError(f"--threads: must be >= 1, got {args.threads}")
+        import torch
+
+        torch.set_num_threads(args.threads)
+    if args.max_chunks is not None and args.max_chunks < 0:
+        raise ValueError(f"--max-chunks: must be >= 0, got {args.max_chunks}")
+    root = generate(cfg, resume=args.resume, max_chunks=args.max_chunks)
+    summary = json.loads((root / "summary.json").read_text())
+    print(json.dumps({"out": str(root), **summary}))
+    return 0

@@ -1,0 +1,149 @@
+"""MLP feedback policies: features -> unit heading, usable as a ``TensorDictModule`` and as a Strategy.
+
+The players of the paper choose headings at fixed speeds (``u = u_c [cos theta, sin theta]``, Sec. 5.1),
+so a policy outputs a normalised 2-D vector instead of an angle: no wrap-around at ``+-pi``, and the
+cosine/angular losses of behaviour cloning are smooth in it. Input normalisation (``obs_mean``,
+``obs_std``) is a pair of buffers, so it is saved and loaded with the weights.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torch import Tensor, nn
+
+from learngame.config import ConfigError
+from learngame.policies.features import feature_dim, features_for
+from learngame.strategies.base import Strategy
+
+ACTIVATIONS: dict[str, type[nn.Module]] = {
+    "tanh": nn.Tanh,
+    "relu": nn.ReLU,
+    "elu": nn.ELU,
+    "gelu": nn.GELU,
+    "silu": nn.SiLU,
+    "softplus": nn.Softplus,
+}
+"""Hidden-layer activations by name."""
+
+MIN_STD = 1e-6
+"""Floor of ``obs_std``: constant features (e.g. ``dt`` in a dataset with one ``dt``) are only centred."""
+
+
+@dataclass
+class PolicyConfig:
+    """Architecture of a :class:`HeadingPolicy`."""
+
+    hidden: tuple[int, ...] = (128, 128)
+    """Widths of the hidden layers (may be empty: a linear policy)."""
+    activation: str = "tanh"
+    """Hidden activation: tanh, relu, elu, gelu, silu or softplus."""
+
+    def validate(self, prefix: str = "policy") -> None:
+        for i, h in enumerate(self.hidden):
+            if isinstance(h, bool) or not isinstance(h, int) or h < 1:
+                raise ConfigError(f"{prefix}.hidden[{i}]: must be a positive integer, got {h!r}")
+        if self.activation not in ACTIVATIONS:
+            raise ConfigError(f"{prefix}.activation: unknown {self.activation!r}; choose from {sorted(ACTIVATIONS)}")
+
+
+def normalization_stats(features: Tensor) -> tuple[Tensor, Tensor]:
+    """Column mean and standard deviation ``[F]`` of ``features [N, F]`` (std floored at ``MIN_STD``)."""
+    f = features.reshape(-1, features.shape[-1]).double()
+    return f.mean(0), f.std(0, correction=0).clamp_min(MIN_STD)
+
+
+class HeadingPolicy(nn.Module):
+    """``features [..., F] -> unit heading [..., 2]`` through an MLP on standardised inputs."""
+
+    def __init__(self, in_dim: int, cfg: PolicyConfig | None = None) -> None:
+        super().__init__()
+        cfg = cfg or PolicyConfig()
+        cfg.validate()
+        if isinstance(in_dim, bool) or not isinstance(in_dim, int) or in_dim < 1:
+            raise ValueError(f"in_dim must be a positive integer, got {in_dim!r}")
+        self.in_dim = in_dim
+        self.cfg = PolicyConfig(tuple(int(h) for h in cfg.hidden), cfg.activation)
+        layers: list[nn.Module] = []
+        width = in_dim
+        for h in self.cfg.hidden:
+            layers += [nn.Linear(width, h), ACTIVATIONS[self.cfg.activation]()]
+            width = h
+        layers.append(nn.Linear(width, 2))
+        self.mlp = nn.Sequential(*layers)
+        self.register_buffer("obs_mean", torch.zeros(in_dim))
+        self.register_buffer("obs_std", torch.ones(in_dim))
+
+    @torch.no_grad()
+    def set_normalization(self, mean: Tensor, std: Tensor) -> None:
+        """Store the input normalisation ``(f - mean) / std`` (std floored at ``MIN_STD``)."""
+        mean = torch.as_tensor(mean).reshape(-1)
+        std = torch.as_tensor(std).reshape(-1)
+        if mean.numel() != self.in_dim or std.numel() != self.in_dim:
+            raise ValueError(f"normalisation must have {self.in_dim} entries, got {mean.numel()} and {std.numel()}")
+        if not (torch.isfinite(mean).all() and torch.isfinite(std).all()):
+            raise ValueError("normalisation mean/std must be finite")
+        self.obs_mean.copy_(mean.to(self.obs_mean))
+        self.obs_std.copy_(std.to(self.obs_std).clamp_min(MIN_STD))
+
+    def raw(self, features: Tensor) -> Tensor:
+        """Un-normalised 2-D output of the MLP (before projecting onto the unit circle)."""
+        x = (features.to(self.obs_mean.dtype) - self.obs_mean) / self.obs_std
+        return self.mlp(x)
+
+    def forward(self, features: Tensor) -> Tensor:
+        """Unit heading vector ``[..., 2]``."""
+        y = self.raw(features)
+        return y / torch.linalg.vector_norm(y, dim=-1, keepdim=True).clamp_min(1e-12)
+
+    def as_tensordict_module(self, in_key: str | tuple[str, ...] = "obs", out_key: str | tuple[str, ...] = "heading"):
+        """This network as a ``TensorDictModule`` reading ``in_key`` and writing ``out_key``."""
+        return TensorDictModule(self, in_keys=[in_key], out_keys=[out_key])
+
+
+class PolicyStrategy(Strategy):
+    """A learned feedback strategy: ``info -> features -> heading -> speed * heading``.
+
+    ``speed`` is ``info["u_c"]`` for the pursuer and ``info["v_c"]`` for the evader. The features come from
+    :mod:`learngame.policies.features`, which read only the player's information set. ``act`` runs without
+    autograd unless ``differentiable=True``. The action has the info set's dtype and device.
+    """
+
+    def __init__(
+        self, net: HeadingPolicy, player: str, header: dict | None = None, differentiable: bool = False
+    ) -> None:
+        if player not in ("pursuer", "evader"):
+            raise ValueError(f"player must be 'pursuer' or 'evader', got {player!r}")
+        if net.in_dim != feature_dim(player):
+            raise ValueError(f"{player} policy needs in_dim={feature_dim(player)}, got a network with {net.in_dim}")
+        self.net = net
+        self.player = player  # type: ignore[misc]  # per-instance: one class serves both players
+        self.header = dict(header or {})
+        self.differentiable = differentiable
+
+    @property
+    def device(self) -> torch.device:
+        return self.net.obs_mean.device
+
+    def features(self, info: TensorDict) -> Tensor:
+        """The player's features of ``info`` (see :mod:`learngame.policies.features`)."""
+        return features_for(self.player, info)
+
+    def act(self, info: TensorDict) -> TensorDict:
+        speed = info["u_c"] if self.player == "pursuer" else info["v_c"]
+        with torch.set_grad_enabled(self.differentiable and torch.is_grad_enabled()):
+            f = self.features(info).to(self.device)
+            heading = self.net(f).to(dtype=speed.dtype, device=speed.device)
+        return TensorDict({"action": speed.unsqueeze(-1) * heading}, batch_size=info.batch_size, device=info.device)
+
+    def as_tensordict_module(
+        self, in_key: str | tuple[str, ...] | None = None, out_key: str | tuple[str, ...] | None = None
+    ) -> TensorDictModule:
+        """The network as a ``TensorDictModule``: ``(player, "obs") -> (player, "heading")`` by default."""
+        return self.net.as_tensordict_module(in_key or (self.player, "obs"), out_key or (self.player, "heading"))
+
+    def __repr__(self) -> str:
+        return f"PolicyStrategy(player={self.player!r}, hidden={self.net.cfg.hidden}, activation={self.net.cfg.activation!r})"

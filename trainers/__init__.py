@@ -1,0 +1,1 @@
+"""Training entry points: expert data generation (:mod:`trainers.generate`) and distillation (``trainers.distill``)."""

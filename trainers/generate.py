@@ -1,0 +1,449 @@
+"""Expert-vs-expert datasets for distillation (issue 4, "Expert data").
+
+Closed-loop episodes of the configured pursuer and evader strategies (any registry spec: ``rhc``,
+``deceptive``, ``pure_pursuit``, ``flee``, ``checkpoint:PATH``) over a scenario distribution, played in
+batches: one loop over time steps with every episode of the batch in it, advanced by the shared referee
+(:func:`learngame.game.referee.referee_step`) exactly as :func:`learngame.simulate.simulate` does.
+
+Per decision (every step at which the episode is still running) the dataset stores
+
+- ``("pursuer", "obs") [F_P]`` / ``("evader", "obs") [F_E]`` (float32): features built ONLY from that
+  player's information set (:mod:`learngame.policies.features`), and the information sets themselves,
+  ``("pursuer", "info", k)`` for ``k`` in ``PURSUER_KEYS`` and ``("evader", "info", k)`` for ``EVADER_KEYS``;
+- ``(player, "action") [2]``: the expert's velocity, ``(player, "heading") [2]`` its unit vector, and
+  whatever else the expert returns (``lookahead [N, 2]``, ``lookahead_opponent``, solver diagnostics);
+- ``("state", k)``: the full referee state plus the nominal obstacle ``x_w_nom``; ``("params", k)``: the
+  episode's scenario parameters;
+- ``episode`` (global id), ``step``, and the episode's ``outcome``, ``t_end`` and ``episode_steps``.
+
+Layout on disk (tensordict memmap; every batch of episodes is one chunk)::
+
+    OUT/manifest.json                 resolved config, feature names, info keys, provenance
+    OUT/chunks/chunk_000000/steps/    memmap TensorDict [N_steps] (the records above)
+    OUT/chunks/chunk_000000/episodes/ memmap TensorDict [episodes] (params, final state, outcome)
+    OUT/chunks/chunk_000000/meta.json episode range, step count, outcomes, wall time
+    OUT/summary.json                  totals, written when every chunk is done
+
+A chunk is written to ``chunks/.tmp_chunk_XXXXXX`` and renamed into place when complete, so a kill loses
+at most the chunk in flight. Chunk ``i`` draws its scenarios and seeds torch's global RNG (inside
+``torch.random.fork_rng``) from ``(seed, i)`` alone and builds fresh strategies, so ``resume=True``
+produces exactly the dataset an uninterrupted run with the same seed would.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from learngame.config import ConfigError, GameConfig, _deep_merge, apply_overrides, from_dict, load_yaml, to_dict
+from learngame.game.events import EVENTS, Outcome
+from learngame.game.referee import STATE_KEYS, initial_state, obstacles, referee_step
+from learngame.info import EVADER_KEYS, PURSUER_KEYS, evader_info, pursuer_info
+from learngame.policies.features import FEATURE_NAMES, evader_features, pursuer_features
+from learngame.scenario import dtype_of, sample_params, scenario_params
+from learngame.simulate import max_steps
+from learngame.strategies.registry import make_strategy
+
+FORMAT = "learngame-expert-dataset"
+FORMAT_VERSION = 1
+CHUNK_PREFIX = "chunk_"
+TMP_PREFIX = ".tmp_chunk_"
+RESERVED = ("obs", "info", "heading", "action")
+
+
+@dataclass
+class GenerateConfig:
+    """Expert data generation: which game (with a scenario distribution), how many episodes, where."""
+
+    game: GameConfig = field(default_factory=GameConfig)
+    """The game: scenario (base values), ``distribution`` to sample episodes from, both players' expert specs."""
+    game_config: str | None = None
+    """Optional game YAML (relative to this config file) loaded beneath ``game``; ``game`` entries override it."""
+    episodes: int = 64
+    """Number of episodes."""
+    batch_size: int = 32
+    """Episodes simulated together; each batch is one chunk on disk (the most a kill can lose)."""
+    out: str = "runs/generate"
+    """Output dataset folder."""
+    seed: int | None = None
+    """Seed of the scenario draws and of the experts' randomness (default: ``game.seed``)."""
+    device: str | None = None
+    """Torch device of the rollouts (default: ``game.device``)."""
+    record_lookahead: bool = True
+    """Store the experts' extra outputs (look-ahead paths, solver diagnostics), not only the actions."""
+    progress: bool = True
+    """Show a tqdm progress bar with ETA (on stderr)."""
+
+    def validate(self) -> None:
+        self.game.validate()
+        for name in ("episodes", "batch_size"):
+            val = getattr(self, name)
+            if val < 1:
+                raise ConfigError(f"{name}: must be >= 1, got {val}")
+        if not self.out:
+            raise ConfigError("out: must name a folder")
+
+    @property
+    def resolved_seed(self) -> int:
+        return int(self.game.seed if self.seed is None else self.seed)
+
+    @property
+    def resolved_device(self) -> str:
+        return self.game.device if self.device is None else self.device
+
+    @property
+    def n_chunks(self) -> int:
+        return math.ceil(self.episodes / self.batch_size)
+
+
+def load_generate_config(path: str | Path | None = None, overrides: list[str] | None = None) -> GenerateConfig:
+    """Load a :class:`GenerateConfig` from YAML plus ``key=value`` overrides.
+
+    ``game_config: FILE`` (resolved relative to the YAML's folder) is loaded as the base of ``game``;
+    overrides are applied first, so ``--set game.pursuer.strategy=rhc`` beats both files.
+    """
+    base_dir = Path(path).resolve().parent if path is not None else Path.cwd()
+    data = load_yaml(path) if path is not None else {}
+    data = apply_overrides(data, overrides or [])
+    gc = data.get("game_config")
+    if gc is not None:
+        if not isinstance(gc, str):
+            raise ConfigError(f"game_config: expected a file name, got {gc!r}")
+        gpath = Path(gc) if Path(gc).is_absolute() else (base_dir / gc)
+        game = data.get("game") or {}
+        if not isinstance(game, dict):
+            raise ConfigError("game: expected a mapping")
+        data["game"] = _deep_merge(load_yaml(gpath.resolve()), game)
+        data["game_config"] = str(gpath.resolve())
+    cfg = from_dict(GenerateConfig, data)
+    cfg.validate()
+    return cfg
+
+
+def chunk_seed(seed: int, chunk: int) -> int:
+    """Independent 63-bit seed of chunk ``chunk`` (NumPy ``SeedSequence`` of ``(seed, chunk)``)."""
+    return int(np.random.SeedSequence([int(seed) % 2**63, int(chunk)]).generate_state(1, np.uint64)[0] >> 1)
+
+
+def _config_key(cfg: GenerateConfig) -> dict[str, Any]:
+    d = to_dict(cfg)
+    d.pop("out", None)
+    d.pop("progress", None)
+    return json.loads(json.dumps(d))
+
+
+def _first_difference(a: Any, b: Any, prefix: str = "") -> str | None:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            d = _first_difference(a.get(k), b.get(k), f"{prefix}.{k}" if prefix else k)
+            if d:
+                return d
+        return None
+    return None if a == b else (prefix or "<root>")
+
+
+def _write_json_atomic(path: Path, obj: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    with tmp.open("w") as f:
+        json.dump(obj, f, indent=2)
+        f.write("\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _chunk_dir(root: Path, i: int) -> Path:
+    return root / "chunks" / f"{CHUNK_PREFIX}{i:06d}"
+
+
+def completed_chunks(root: str | Path) -> list[int]:
+    """Indices of the chunks of the dataset at ``root`` that were written completely."""
+    cdir = Path(root) / "chunks"
+    if not cdir.is_dir():
+        return []
+    out = []
+    for p in cdir.iterdir():
+        if p.name.startswith(CHUNK_PREFIX) and (p / "meta.json").is_file():
+            out.append(int(p.name[len(CHUNK_PREFIX):]))
+    return sorted(out)
+
+
+def _manifest(cfg: GenerateConfig, T: int) -> dict[str, Any]:
+    from learngame.runs import git_commit, package_versions
+
+    return {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "config": _config_key(cfg),
+        "seed": cfg.resolved_seed,
+        "n_chunks": cfg.n_chunks,
+        "max_steps_per_episode": T,
+        "pursuer_features": list(FEATURE_NAMES["pursuer"]),
+        "evader_features": list(FEATURE_NAMES["evader"]),
+        "pursuer_info_keys": list(PURSUER_KEYS),
+        "evader_info_keys": list(EVADER_KEYS),
+        "outcomes": {str(int(o)): o.name for o in Outcome},
+        "provenance": {"git_commit": git_commit(), "versions": package_versions()},
+    }
+
+
+def _chunk_params(cfg: GenerateConfig, i: int, n: int, device: str, dtype: torch.dtype) -> TensorDict:
+    game = cfg.game
+    if game.distribution is None:
+        return scenario_params(game.scenario, n, device, dtype)
+    gen = torch.Generator().manual_seed(chunk_seed(cfg.resolved_seed, i))
+    return sample_params(game.distribution, game.scenario, n, gen, device, dtype)
+
+
+def _unit(a: torch.Tensor) -> torch.Tensor:
+    return a / torch.linalg.vector_norm(a, dim=-1, keepdim=True).clamp_min(1e-12)
+
+
+def _player_record(info: TensorDict, out: TensorDict, obs: torch.Tensor, extras: bool) -> dict[str, Any]:
+    rec: dict[str, Any] = {"obs": obs.float(), "info": info, "action": out["action"], "heading": _unit(out["action"])}
+    if extras:
+        for key in out.keys(include_nested=True, leaves_only=True):
+            if key == "action" or not isinstance(out.get(key), torch.Tensor):
+                continue
+            name = key if isinstance(key, str) else "_".join(key)
+            rec[f"expert_{name}" if name in RESERVED else name] = out.get(key)
+    return rec
+
+
+def rollout_chunk(
+    params: TensorDict, pursuer: Any, evader: Any, mode: str = "discrete", record_extras: bool = True,
+    on_step: Any = None,
+) -> tuple[TensorDict, TensorDict]:
+    """Play the ``B`` episodes of ``params`` together; return ``(steps [N], episodes [B])`` records.
+
+    One loop over time (all episodes in the batch) through the referee; rows of ``steps`` are the
+    decisions taken while an episode was running, ordered by episode then step.
+    """
+    B = params.batch_size[0]
+    device = params.device
+    state = initial_state(params)
+    pursuer.reset(pursuer_info(state, params))
+    evader.reset(evader_info(state, params))
+    T = max_steps(params)
+    frames = []
+    for _ in range(T):
+        running = state["outcome"] == Outcome.running
+        if not bool(running.any()):
+            break
+        p_info, e_info = pursuer_info(state, params), evader_info(state, params)
+        p_out, e_out = pursuer.act(p_info), evader.act(e_info)
+        r = running.unsqueeze(-1)
+        u = torch.where(r, p_out["action"], torch.zeros_like(p_out["action"]))
+        v = torch.where(r, e_out["action"], torch.zeros_like(e_out["action"]))
+        st = state.select(*STATE_KEYS).clone(False)
+        st["x_w_nom"], _ = obstacles(state, params)
+        frames.append(
+            TensorDict(
+                {
+                    "pursuer": _player_record(p_info, p_out, pursuer_features(p_info), record_extras),
+                    "evader": _player_record(e_info, e_out, evader_features(e_info), record_extras),
+                    "state": st,
+                    "valid": running,
+                },
+                batch_size=[B],
+                device=device,
+            )
+        )
+        state = referee_step(state, params, u, v, mode)
+        if on_step is not None:
+            on_step()
+    traj = torch.stack(frames, dim=1)  # [B, T']
+    Tn = traj.batch_size[1]
+    valid = traj["valid"]
+    traj = traj.exclude("valid")
+    ep = torch.arange(B, device=device)
+    outcome, n_steps = state["outcome"], valid.sum(1)
+    traj["episode"] = ep.unsqueeze(1).expand(B, Tn)
+    traj["step"] = torch.arange(Tn, device=device).unsqueeze(0).expand(B, Tn)
+    traj["outcome"] = outcome.unsqueeze(1).expand(B, Tn)
+    traj["t_end"] = state["t"].unsqueeze(1).expand(B, Tn)
+    traj["episode_steps"] = n_steps.unsqueeze(1).expand(B, Tn)
+    traj["params"] = params.unsqueeze(1).expand(B, Tn)
+    steps = traj[valid].contiguous().detach()
+    episodes = TensorDict(
+        {"episode": ep, "params": params.clone(), "final": state.clone(), "outcome": outcome.clone(),
+         "t_end": state["t"].clone(), "steps": n_steps},
+        batch_size=[B],
+        device=device,
+    )
+    return steps, episodes
+
+
+def _write_chunk(root: Path, i: int, steps: TensorDict, episodes: TensorDict, meta: dict[str, Any]) -> Path:
+    tmp = root / "chunks" / f"{TMP_PREFIX}{i:06d}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    steps.cpu().memmap(prefix=tmp / "steps")
+    episodes.cpu().memmap(prefix=tmp / "episodes")
+    _write_json_atomic(tmp / "meta.json", meta)
+    final = _chunk_dir(root, i)
+    if final.exists():
+        shutil.rmtree(final)
+    os.rename(tmp, final)
+    return final
+
+
+def _outcome_counts(outcome: torch.Tensor) -> dict[str, int]:
+    c = Counter(int(o) for o in outcome.tolist())
+    return {(EVENTS[k - 1] if k > 0 else "running"): v for k, v in sorted(c.items())}
+
+
+def _strategies(cfg: GenerateConfig, device: str) -> tuple[Any, Any]:
+    """Fresh pursuer and evader strategies from the config's specs (ConfigError if unavailable)."""
+    out = []
+    for player, spec in (("pursuer", cfg.game.pursuer), ("evader", cfg.game.evader)):
+        try:
+            out.append(make_strategy(player, spec.strategy, spec.settings, cfg.game.scenario, device))
+        except ImportError as e:
+            raise ConfigError(f"game.{player}.strategy: {spec.strategy!r} is not available ({e})") from None
+    return out[0], out[1]
+
+
+def generate(cfg: GenerateConfig, resume: bool = False, max_chunks: int | None = None) -> Path:
+    """Generate (or, with ``resume``, finish) the dataset of ``cfg`` in ``cfg.out``; returns the folder.
+
+    ``max_chunks`` stops after writing that many chunks in this call (as if the run had been killed).
+    """
+    cfg.validate()
+    root = Path(cfg.out)
+    device = cfg.resolved_device
+    dtype = dtype_of(cfg.game.dtype)
+    mode = cfg.game.scenario.event_mode
+    T = max_steps(scenario_params(cfg.game.scenario, 1))
+    _strategies(cfg, device)  # fail on a bad spec before anything is written
+    man_path = root / "manifest.json"
+    manifest = _manifest(cfg, T)
+    if man_path.is_file():
+        if not resume:
+            raise ValueError(f"out: {root} already holds a dataset; pass --resume to continue it or choose another --out")
+        try:
+            old = json.loads(man_path.read_text())
+        except ValueError:
+            raise ValueError(f"out: {man_path} is corrupt; cannot resume") from None
+        diff = _first_difference(old.get("config"), manifest["config"])
+        if diff is not None or old.get("format") != FORMAT:
+            raise ConfigError(f"{diff or 'format'}: differs from the dataset on disk in {root}; cannot resume")
+    else:
+        if root.exists() and not root.is_dir():
+            raise ValueError(f"out: {root} exists and is not a folder")
+        if (root / "chunks").exists() and any((root / "chunks").iterdir()):
+            raise ValueError(f"out: {root} holds chunks but no manifest.json; not a dataset of this generator")
+        root.mkdir(parents=True, exist_ok=True)
+        _write_json_atomic(man_path, manifest)
+    (root / "chunks").mkdir(exist_ok=True)
+    for p in (root / "chunks").iterdir():  # chunks that were in flight when a previous run died
+        if p.name.startswith(TMP_PREFIX):
+            shutil.rmtree(p)
+    done = set(completed_chunks(root))
+    todo = [i for i in range(cfg.n_chunks) if i not in done]
+    if max_chunks is not None:
+        todo = todo[: max(0, int(max_chunks))]
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(todo) * T, unit="step", desc=f"generate {root.name}", disable=not cfg.progress,
+               dynamic_ncols=True, smoothing=0.1)
+    cuda = [torch.device(device).index or 0] if torch.device(device).type == "cuda" else []
+    try:
+        for i in todo:
+            e0 = i * cfg.batch_size
+            n = min(cfg.batch_size, cfg.episodes - e0)
+            t0 = time.perf_counter()
+            steps_before = bar.n
+            with torch.random.fork_rng(devices=cuda):
+                torch.manual_seed(chunk_seed(cfg.resolved_seed, i))
+                params = _chunk_params(cfg, i, n, device, dtype)
+                pursuer, evader = _strategies(cfg, device)
+                steps, episodes = rollout_chunk(params, pursuer, evader, mode, cfg.record_lookahead,
+                                                on_step=lambda: bar.update(1))
+            steps["episode"] += e0
+            episodes["episode"] += e0
+            wall = time.perf_counter() - t0
+            meta = {
+                "chunk": i, "episodes": [e0, e0 + n], "steps": int(steps.batch_size[0]), "wall_s": wall,
+                "decisions_per_s": 2 * int(steps.batch_size[0]) / max(wall, 1e-9),
+                "outcomes": _outcome_counts(episodes["outcome"]),
+            }
+            _write_chunk(root, i, steps, episodes, meta)
+            bar.update(T - (bar.n - steps_before))
+            bar.set_postfix(chunk=f"{i + 1}/{cfg.n_chunks}", dec_s=f"{meta['decisions_per_s']:.3g}")
+    finally:
+        bar.close()
+    _write_summary(root, cfg)
+    return root
+
+
+def _write_summary(root: Path, cfg: GenerateConfig) -> None:
+    chunks = completed_chunks(root)
+    metas = [json.loads((_chunk_dir(root, i) / "meta.json").read_text()) for i in chunks]
+    outcomes: Counter = Counter()
+    for m in metas:
+        outcomes.update(m["outcomes"])
+    wall = sum(m["wall_s"] for m in metas)
+    steps = sum(m["steps"] for m in metas)
+    summary = {
+        "complete": len(chunks) == cfg.n_chunks,
+        "chunks_done": len(chunks),
+        "n_chunks": cfg.n_chunks,
+        "episodes": sum(m["episodes"][1] - m["episodes"][0] for m in metas),
+        "steps": steps,
+        "outcomes": dict(outcomes),
+        "wall_s": wall,
+        "decisions_per_s": 2 * steps / wall if wall > 0 else None,
+    }
+    _write_json_atomic(root / "summary.json", summary)
+
+
+def _check_dataset(root: Path) -> dict[str, Any]:
+    man = root / "manifest.json"
+    if not man.is_file():
+        raise FileNotFoundError(f"{root}: not a generated dataset (no manifest.json)")
+    manifest = json.loads(man.read_text())
+    if manifest.get("format") != FORMAT or manifest.get("format_version") != FORMAT_VERSION:
+        raise ValueError(f"{root}: unsupported dataset format {manifest.get('format')!r} v{manifest.get('format_version')}")
+    return manifest
+
+
+def _load(root: str | Path, part: str, require_complete: bool, device: str | torch.device | None) -> TensorDict:
+    root = Path(root)
+    manifest = _check_dataset(root)
+    chunks = completed_chunks(root)
+    if not chunks:
+        raise ValueError(f"{root}: dataset holds no completed chunk yet")
+    if require_complete and len(chunks) != manifest["n_chunks"]:
+        raise ValueError(f"{root}: dataset is incomplete ({len(chunks)}/{manifest['n_chunks']} chunks); run with --resume")
+    tds = [TensorDict.load_memmap(_chunk_dir(root, i) / part) for i in chunks]
+    out = torch.cat(tds, dim=0) if len(tds) > 1 else tds[0].clone()
+    return out.to(device) if device is not None else out
+
+
+def load_dataset(path: str | Path, require_complete: bool = False, device: str | torch.device | None = None) -> TensorDict:
+    """All decision records of a generated dataset as one in-memory TensorDict ``[N_steps]`` (chunk order)."""
+    return _load(path, "steps", require_complete, device)
+
+
+def load_episodes(path: str | Path, require_complete: bool = False, device: str | torch.device | None = None) -> TensorDict:
+    """Per-episode records ``[episodes]``: ``episode, params, final`` (state), ``outcome, t_end, steps``."""
+    return _load(path, "episodes", require_complete, device)
+
+
+def read_manifest(path: str | Path) -> dict[str, Any]:
+    """The dataset's ``manifest.json`` (config, feature names, info keys, provenance)."""
+    return _check_dataset(Path(path))
