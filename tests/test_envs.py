@@ -14,9 +14,10 @@ from torchrl.envs.utils import check_env_specs, step_mdp
 
 import learngame  # noqa: F401  (registers the gymnasium ids)
 from learngame.config import DistributionConfig, GameConfig, ScenarioConfig
-from learngame.envs.game_env import OBS_DIM, OBS_LAYOUT, PursuitEvasionEnv, StrategyPolicy
+from learngame.envs.game_env import OBS_DIM, PursuitEvasionEnv, StrategyPolicy
 from learngame.game.events import Outcome
 from learngame.info import EVADER_KEYS, PURSUER_KEYS
+from learngame.policies.features import FEATURE_NAMES
 from learngame.scenario import sample_params, scenario_params
 from learngame.strategies.base import Flee, PurePursuit
 
@@ -209,19 +210,19 @@ def test_pursuer_observation_ignores_true_rho():
     assert not torch.equal(a["next", "state", "x_w"], b["next", "state", "x_w"])
 
 
-def test_observation_layout_names_the_info_entries():
+def test_observation_is_the_policy_features_of_the_info_set():
     env = PursuitEvasionEnv(batch_size=2, seed=0, distribution=DistributionConfig())
     td = env.rollout(5, policy=_policy())[:, -1]
     for player in ("pursuer", "evader"):
-        obs, info, i = td[player, "observation"], td[player, "info"], 0
-        for name, n in OBS_LAYOUT[player]:
-            if name in info.keys():
-                torch.testing.assert_close(obs[:, i:i + n], info[name].reshape(2, -1).to(obs.dtype))
-            i += n
-        assert i == obs.shape[-1]
+        obs, info = td[player, "observation"], td[player, "info"]
+        names = FEATURE_NAMES[player]
+        assert obs.shape[-1] == len(names)
+        for k in ("t", "r_o", "eps", "u_c", "v_c", "dt"):
+            torch.testing.assert_close(obs[:, names.index(k)], info[k].to(obs.dtype))
     p = td["pursuer", "info"]
     x_w_nom = p["x_w0"] + p["rho_bar"] * p["t"].unsqueeze(-1)
-    torch.testing.assert_close(td["pursuer", "observation"][:, 6:8], x_w_nom - p["x_p"])
+    i = FEATURE_NAMES["pursuer"].index("dx_w_nom_1")
+    torch.testing.assert_close(td["pursuer", "observation"][:, i : i + 2], x_w_nom - p["x_p"])
 
 
 def test_rewards_zero_sum_and_returns():
@@ -258,7 +259,7 @@ def test_gym_view_matches_batched_env():
     obs, _ = env.reset(seed=0)
     rewards = []
     for _ in range(60):
-        obs, rew, term, trunc, info = env.step(obs[4:6])  # x_e - x_p: pure pursuit heading
+        obs, rew, term, trunc, info = env.step(obs[0:2])  # dx_e = x_e - x_p: pure pursuit heading
         rewards.append(rew)
         if term or trunc:
             break

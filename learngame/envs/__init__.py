@@ -26,7 +26,6 @@ _LAZY = {
     "StrategyPolicy": "learngame.envs.game_env",
     "observation_from_info": "learngame.envs.game_env",
     "game_transition": "learngame.envs.game_env",
-    "OBS_LAYOUT": "learngame.envs.game_env",
     "OBS_DIM": "learngame.envs.game_env",
     "OUTCOME_REWARD": "learngame.envs.game_env",
     "GameViewEnv": "learngame.envs.gym_env",

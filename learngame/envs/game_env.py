@@ -11,8 +11,8 @@ TensorDict layout (batch ``[B]``)::
 
     ("pursuer", "action")       [B, 2]  any 2-D command; projected onto |u| = u_c (zero -> stand still)
     ("evader", "action")        [B, 2]  same, onto |v| = v_c
-    ("pursuer", "observation")  [B, 23] flat vector from I_P only (layout: OBS_LAYOUT["pursuer"])
-    ("evader", "observation")   [B, 20] flat vector from I_E only (layout: OBS_LAYOUT["evader"])
+    ("pursuer", "observation")  [B, F_P] flat vector from I_P only (the policies' features, FEATURE_NAMES)
+    ("evader", "observation")   [B, F_E] flat vector from I_E only
     ("pursuer", "info", k)      the pursuer's information set, k in learngame.info.PURSUER_KEYS (never rho)
     ("evader", "info", k)       the evader's information set, k in learngame.info.EVADER_KEYS
     ("pursuer", "reward")       [B, 1]  zero-sum: ("evader", "reward") == -("pursuer", "reward")
@@ -49,10 +49,10 @@ from torchrl.data.tensor_specs import Categorical, Composite, TensorSpec, Unboun
 from torchrl.envs.common import EnvBase
 
 from learngame.config import DistributionConfig, GameConfig, ScenarioConfig
-from learngame.game.dynamics import nominal_obstacle, true_obstacle
 from learngame.game.events import Outcome
 from learngame.game.referee import initial_state, referee_step
 from learngame.info import evader_info, pursuer_info
+from learngame.policies.features import feature_dim, features_for
 from learngame.scenario import dtype_of, sample_params, scenario_params
 from learngame.strategies.base import Strategy, unit_heading
 
@@ -67,41 +67,19 @@ OUTCOME_REWARD = {
 }
 """The pursuer's terminal reward per outcome (the evader gets the negative)."""
 
-OBS_LAYOUT: dict[str, tuple[tuple[str, int], ...]] = {
-    "pursuer": (
-        ("x_p", 2), ("x_e", 2), ("x_e - x_p", 2), ("x_w_nom - x_p", 2), ("x_w0", 2), ("rho_bar", 2),
-        ("t", 1), ("u_c", 1), ("v_c", 1), ("eps", 1), ("r_o", 1), ("dt", 1), ("Q", 4), ("polar", 1),
-    ),
-    "evader": (
-        ("x_p", 2), ("x_e", 2), ("x_e - x_p", 2), ("x_w - x_e", 2), ("x_w0", 2), ("rho_bar", 2), ("rho", 2),
-        ("t", 1), ("u_c", 1), ("v_c", 1), ("eps", 1), ("r_o", 1), ("dt", 1),
-    ),
-}
-"""Named slices of the flat observation vectors. ``x_w_nom = x_w0 + rho_bar t`` is the pursuer's own
-estimate of the obstacle (eq. x_dynamics); ``x_w = x_w0 + rho t`` is the true one, known to the evader."""
-
-OBS_DIM = {p: sum(n for _, n in layout) for p, layout in OBS_LAYOUT.items()}
+OBS_DIM = {p: feature_dim(p) for p in PLAYERS}
+"""Length of each player's flat observation: the learned policies' features, so env and policy agree."""
 
 
 def observation_from_info(player: str, info: TensorDictBase) -> Tensor:
     """Flat observation ``[B, OBS_DIM[player]]`` computed from the player's information set ONLY.
 
-    ``info`` is :func:`learngame.info.pursuer_info` or :func:`~learngame.info.evader_info`; nothing else is
-    read, so the pursuer's vector cannot depend on the true ``rho`` (see the leak test).
+    It is exactly the learned policies' input, :func:`learngame.policies.features.features_for` (column
+    names in :data:`learngame.policies.features.FEATURE_NAMES`), so a policy trained on expert data acts
+    on env observations unchanged. Nothing but ``info`` is read, so the pursuer's vector cannot depend
+    on the true ``rho`` (see the leak test).
     """
-    x_p, x_e, t = info["x_p"], info["x_e"], info["t"]
-    x_w0, rho_bar = info["x_w0"], info["rho_bar"]
-    scalars = [info[k].unsqueeze(-1) for k in ("t", "u_c", "v_c", "eps", "r_o", "dt")]
-    if player == "pursuer":
-        x_w_nom = nominal_obstacle(x_w0, rho_bar, t)
-        parts = [x_p, x_e, x_e - x_p, x_w_nom - x_p, x_w0, rho_bar, *scalars,
-                 info["Q"].flatten(-2), info["polar"].to(x_p.dtype).unsqueeze(-1)]
-    elif player == "evader":
-        x_w = true_obstacle(x_w0, info["rho"], t)
-        parts = [x_p, x_e, x_e - x_p, x_w - x_e, x_w0, rho_bar, info["rho"], *scalars]
-    else:
-        raise ValueError(f"player must be 'pursuer' or 'evader', got {player!r}")
-    return torch.cat(parts, dim=-1)
+    return features_for(player, info)
 
 
 def project_action(action: Tensor, speed: Tensor) -> Tensor:

@@ -7,7 +7,7 @@ The agent plays one side; the other side is a configured :class:`~learngame.stra
 numpy in and out:
 
 - observation: ``Box(-inf, inf, (OBS_DIM[player],), float32)``, built only from the agent's information
-  set (:func:`learngame.envs.game_env.observation_from_info`, layout ``OBS_LAYOUT[player]``);
+  set (:func:`learngame.envs.game_env.observation_from_info`, columns ``FEATURE_NAMES[player]``);
 - action: ``Box(-1, 1, (2,), float32)``, a heading command projected onto the speed circle ``|u| = u_c``
   (``|v| = v_c``); a zero command stands still;
 - reward: the agent's side of the zero-sum reward documented in :mod:`learngame.envs.game_env`;
