@@ -5,6 +5,9 @@ from __future__ import annotations
 import pytest
 import torch
 
+# The tests' tensors are tiny: intra-op threads only add scheduling overhead on a 2-core runner.
+torch.set_num_threads(1)
+
 
 @pytest.fixture(autouse=True)
 def _seed():

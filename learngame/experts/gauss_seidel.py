@@ -1,0 +1,356 @@
+"""Algorithm 1 (Sec. 5.1): the RHC games solved by Gauss-Seidel iteration, batched over decisions.
+
+``Pursuer_Game`` (P_o / P_r) and ``Evader_Game`` (E_o) alternate the two players' single
+optimisations (:mod:`learngame.experts.problems`) until both N-step controls stop changing:
+
+    ||[u^{1:N}]_j - [u^{1:N}]_{j-1}||, ||[v^{1:N}]_j - [v^{1:N}]_{j-1}|| <= tol   (paper: 5e-3)
+
+where ``||.||`` is the Euclidean norm of the stacked velocity sequence ``[N, 2]`` (Frobenius; the paper
+does not say which norm) and the test is first possible at sweep ``j = 2``. Instances that converged
+stop costing work. The deceptive evader E_d is one optimisation (the pursuer model is a feedback law).
+
+Who knows what: in ``Pursuer_Game`` both argmin and argmax use the NOMINAL obstacle (all he knows)
+and his argmin adds his risk. In ``Evader_Game`` her argmax uses the TRUE obstacle and her model of the
+pursuer's argmin the nominal one WITHOUT risk (she does not know his risk term).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict
+from torch import Tensor
+
+from learngame.experts.problems import HorizonProblem, PursuerModel, risk_matrices
+from learngame.experts.solver import SolverOptions, solve_multistart
+from learngame.game.dynamics import (
+    heading_to_velocity,
+    nominal_obstacle,
+    pure_pursuit_rollout,
+    rollout_positions,
+    true_obstacle,
+)
+
+
+@dataclass
+class GSOptions:
+    """Options of the game solvers."""
+
+    N: int = 10
+    """Horizon length (samples)."""
+    tol: float = 5e-3
+    """Gauss-Seidel convergence threshold on both players' velocity sequences (paper: 5e-3)."""
+    max_sweeps: int = 20
+    """Iteration cap of the Gauss-Seidel loop."""
+    n_starts: int = 5
+    """Extra starts (constant-heading fans) per single optimisation at the first sweep."""
+    margin: float = 0.0
+    """Extra clearance added to ``r_o`` in every sample constraint."""
+    safe_segments: bool = False
+    """Enlarge the sample constraint so that the straight segments between samples stay clear too
+    (safe under the ``continuous`` referee against the modelled obstacle): ``r^2 = r_o^2 + (L/2)^2``
+    with ``L = (s + |rho_model|) dt`` the longest possible relative displacement in one step."""
+    relevance: str = "logistic"
+    risk_time: str = "absolute"
+    """Time in the sensitivity ``S_g = 2 t (x_p - x_w)``: ``absolute`` = ``t_k + i dt`` since ``t_0`` (the obstacle
+    is never observed, so uncertainty grows from the start); ``horizon`` = ``i dt`` (sensitivity restarted at
+    every RHC step) -- an alternative reading of Sec. 5.1, for experiments."""
+    viol_tol: float = 1e-6
+    """A plan counts as feasible when its largest sample violation is ``<= viol_tol``."""
+    solver: SolverOptions | None = None
+
+
+def _horizon_times(t: Tensor, dt: Tensor, N: int) -> Tensor:
+    """``t_k + i dt``, ``i = 1..N`` ``[B, N]``."""
+    i = torch.arange(1, N + 1, dtype=t.dtype, device=t.device)
+    return t.unsqueeze(-1) + i * dt.unsqueeze(-1)
+
+
+def _r2(r_o: Tensor, speed: Tensor, rho: Tensor, dt: Tensor, opts: GSOptions) -> Tensor:
+    r = r_o + opts.margin
+    r2 = r * r
+    if opts.safe_segments:
+        L = (speed + torch.linalg.vector_norm(rho, dim=-1)) * dt
+        r2 = r2 + 0.25 * L * L
+    return r2
+
+
+def fan_starts(base: Tensor, K: int, spread: float, N: int) -> Tensor:
+    """``K`` near-constant-heading starts ``[B, K, N]`` around ``base [B]`` within ``+-spread`` (``base`` first).
+
+    A deterministic 0.01 rad ripple breaks the symmetry of exactly straight paths, which are stationary
+    points (zero gradient) of the payoff when the path runs straight through the target."""
+    if K <= 1:
+        offs = torch.zeros(1, dtype=base.dtype, device=base.device)
+    else:
+        half = torch.linspace(spread / (K // 2), spread, K // 2, dtype=base.dtype, device=base.device) if K >= 3 else \
+            torch.tensor([spread], dtype=base.dtype, device=base.device)
+        offs = torch.cat([torch.zeros(1, dtype=base.dtype, device=base.device), torch.stack([half, -half], -1).flatten()])
+        offs = offs[:K]
+    j = torch.arange(N, dtype=base.dtype, device=base.device)
+    ripple = 0.01 * torch.sin(1.7 * j + 0.3)
+    return (base.unsqueeze(-1) + offs).unsqueeze(-1) + ripple
+
+
+def zigzag_start(x0: Tensor, target: Tensor, step: Tensor, N: int) -> Tensor:
+    """Headings ``base +- delta`` alternating, with ``cos delta = min(1, |target - x0| / (N step))``: a path that
+    ends ON the target when it is closer than the horizon's reach (the straight one overshoots). ``[B, 1, N]``."""
+    dist = torch.linalg.vector_norm(target - x0, dim=-1)
+    delta = torch.acos(torch.clamp(dist / (N * step), max=1.0))
+    sgn = 1.0 - 2.0 * (torch.arange(N, device=x0.device) % 2).to(x0.dtype)
+    return (_heading(x0, target).unsqueeze(-1) + delta.unsqueeze(-1) * sgn).unsqueeze(1)
+
+
+def _heading(frm: Tensor, to: Tensor) -> Tensor:
+    d = to - frm
+    return torch.atan2(d[..., 1], d[..., 0])
+
+
+def pursuer_problem(info: TensorDict, target: Tensor, opts: GSOptions, with_risk: bool) -> HorizonProblem:
+    """The pursuer's argmin (nominal obstacle; ``J + R`` when ``with_risk`` and ``Q != 0``)."""
+    N = opts.N
+    t_h = _horizon_times(info["t"], info["dt"], N)
+    w = nominal_obstacle(info["x_w0"].unsqueeze(-2), info["rho_bar"].unsqueeze(-2), t_h)
+    r2 = _r2(info["r_o"], info["u_c"], info["rho_bar"], info["dt"], opts)
+    prob = HorizonProblem(
+        kind="pursuer", x0=info["x_p"], speed=info["u_c"], dt=info["dt"], w=w, r2=r2, target=target,
+        relevance_name=opts.relevance,
+    )
+    if with_risk and "Q" in info.keys() and bool((info["Q"] != 0).any()):
+        Q, polar = info["Q"], info["polar"]
+        if opts.risk_time == "horizon":
+            t_h = t_h - info["t"].unsqueeze(-1)
+        prob.risk_P = risk_matrices(w, info["rho_bar"], t_h, Q, polar)
+        prob.r_o, prob.rho_bar, prob.t_h, prob.Q, prob.polar = info["r_o"], info["rho_bar"], t_h, Q, polar
+    return prob
+
+
+def evader_problem(info: TensorDict, target: Tensor, opts: GSOptions, true_world: bool) -> HorizonProblem:
+    """The evader's argmax of ``J``; against the TRUE obstacle when ``true_world`` (her own game)."""
+    N = opts.N
+    t_h = _horizon_times(info["t"], info["dt"], N)
+    rho = info["rho"] if true_world else info["rho_bar"]
+    w = true_obstacle(info["x_w0"].unsqueeze(-2), rho.unsqueeze(-2), t_h)
+    r2 = _r2(info["r_o"], info["v_c"], rho, info["dt"], opts)
+    return HorizonProblem(kind="evader", x0=info["x_e"], speed=info["v_c"], dt=info["dt"], w=w, r2=r2, target=target)
+
+
+def deceptive_problem(
+    info: TensorDict, opts: GSOptions, alpha_o: Tensor, alpha_d: Tensor, model: PursuerModel = pure_pursuit_rollout
+) -> HorizonProblem:
+    """E_d: maximise ``alpha_o J + alpha_d D`` against the pursuer model, TRUE obstacle everywhere."""
+    N = opts.N
+    t_h = _horizon_times(info["t"], info["dt"], N)
+    w = true_obstacle(info["x_w0"].unsqueeze(-2), info["rho"].unsqueeze(-2), t_h)
+    r2 = _r2(info["r_o"], info["v_c"], info["rho"], info["dt"], opts)
+    return HorizonProblem(
+        kind="deceptive", x0=info["x_e"], speed=info["v_c"], dt=info["dt"], w=w, r2=r2, x_p0=info["x_p"],
+        u_c=info["u_c"], w_end=w[:, -1], alpha_o=alpha_o, alpha_d=alpha_d, pursuer_model=model,
+    )
+
+
+def plan_positions(x0: Tensor, theta: Tensor, speed: Tensor, dt: Tensor) -> Tensor:
+    return rollout_positions(x0, heading_to_velocity(theta, speed), dt)
+
+
+def _seq_change(th_new: Tensor, th_old: Tensor, speed: Tensor) -> Tensor:
+    """Frobenius norm of the change of the velocity sequence ``[N, 2]``."""
+    dv = heading_to_velocity(th_new, speed) - heading_to_velocity(th_old, speed)
+    return torch.linalg.vector_norm(dv.flatten(-2), dim=-1)
+
+
+def _starts(base: Tensor, warm: Tensor | None, K: int, spread: float, N: int) -> Tensor:
+    fan = fan_starts(base, K, spread, N)
+    if warm is None:
+        return fan
+    return torch.cat([warm.unsqueeze(1), fan], 1)
+
+
+@dataclass
+class GameSolution:
+    """Result of a batch of decisions; the diagnostics are also collected in :meth:`stats`."""
+
+    theta_p: Tensor
+    theta_e: Tensor
+    converged: Tensor
+    sweeps: Tensor
+    violation: Tensor
+    """Largest sample-constraint violation of the DECIDING player's plan (its own model of the world)."""
+    feasible: Tensor
+    seg_violation: Tensor
+    """Largest violation along the straight segments between samples (continuous referee, same model)."""
+    objective: Tensor
+    """The deciding player's exact objective at the returned plans."""
+    lookahead_p: Tensor
+    lookahead_e: Tensor
+    cycled: Tensor | None = None
+    """Gauss-Seidel stopped on a 2-cycle (plans of sweep j equal those of j-2): not converged."""
+
+    def stats(self) -> TensorDict:
+        B = self.converged.shape[0]
+        return TensorDict(
+            {
+                "converged": self.converged,
+                "sweeps": self.sweeps,
+                "violation": self.violation,
+                "feasible": self.feasible,
+                "seg_violation": self.seg_violation,
+                "objective": self.objective,
+                "cycled": self.cycled if self.cycled is not None else torch.zeros_like(self.converged),
+            },
+            batch_size=[B],
+        )
+
+
+def segment_violation(x0: Tensor, X: Tensor, w0: Tensor, w: Tensor, r_o: Tensor) -> Tensor:
+    """``max(0, r_o - min distance)`` over the straight segments ``x^k -> x^{k+1} -> ... -> x^{k+N}`` with the
+    obstacle moving linearly between its samples (exact for piecewise-constant velocities)."""
+    P = torch.cat([x0.unsqueeze(-2), X], -2)
+    W = torch.cat([w0.unsqueeze(-2), w], -2)
+    d0 = P[..., :-1, :] - W[..., :-1, :]
+    dd = (P[..., 1:, :] - W[..., 1:, :]) - d0
+    a = (dd * dd).sum(-1)
+    tau = torch.where(a > 0, -(d0 * dd).sum(-1) / torch.where(a > 0, a, torch.ones_like(a)), torch.zeros_like(a))
+    tau = tau.clamp(0.0, 1.0)
+    dmin = torch.linalg.vector_norm(d0 + tau.unsqueeze(-1) * dd, dim=-1).amin(-1)
+    return (r_o - dmin).clamp_min(0.0)
+
+
+def solve_game(
+    info: TensorDict,
+    opts: GSOptions,
+    deciding: str,
+    warm_p: Tensor | None = None,
+    warm_e: Tensor | None = None,
+) -> GameSolution:
+    """Algorithm 1 for ``B`` decisions: ``deciding = "pursuer"`` runs ``Pursuer_Game`` (``info`` is his info
+    set), ``"evader"`` runs ``Evader_Game`` (her info set, which holds ``rho``).
+
+    ``warm_p / warm_e [B, N]`` are warm-start headings (NaN rows = none); they are tried in addition to the
+    fans of constant headings at the first sweep, and ``warm_e`` (else straight flight away from the
+    pursuer) is the initial ``[v^{1:N}]_0``.
+    """
+    N, B = opts.N, info.shape[0]
+    dev, dt_ = info["x_p"].device, info["x_p"].dtype
+    sopts = opts.solver or SolverOptions()
+    pursuer_risk = deciding == "pursuer"
+    evader_true = deciding == "evader"
+    flee = _heading(info["x_p"], info["x_e"])
+    th_e = flee.unsqueeze(-1).expand(B, N).clone()
+    if warm_e is not None:
+        ok = ~torch.isnan(warm_e).any(-1)
+        th_e = torch.where(ok.unsqueeze(-1), warm_e, th_e)
+    th_p = torch.zeros(B, N, dtype=dt_, device=dev)
+    wp = None
+    if warm_p is not None:
+        ok = ~torch.isnan(warm_p).any(-1)
+        wp = torch.where(ok.unsqueeze(-1), warm_p, _heading(info["x_p"], info["x_e"]).unsqueeze(-1).expand(B, N))
+    converged = torch.zeros(B, dtype=torch.bool, device=dev)
+    sweeps = torch.zeros(B, dtype=torch.long, device=dev)
+    feas_p = torch.zeros(B, dtype=torch.bool, device=dev)
+    feas_e = torch.zeros(B, dtype=torch.bool, device=dev)
+    active = torch.ones(B, dtype=torch.bool, device=dev)
+    cycled = torch.zeros(B, dtype=torch.bool, device=dev)
+    lam_p = torch.zeros(B, N, dtype=dt_, device=dev)
+    lam_e = torch.zeros(B, N, dtype=dt_, device=dev)
+    prev2_p, prev2_e = th_p.clone(), th_e.clone()
+    for j in range(1, opts.max_sweeps + 1):
+        idx = active.nonzero().squeeze(-1)
+        if idx.numel() == 0:
+            break
+        sub = info[idx]
+        # --- pursuer's argmin given [v]_{j-1}
+        xe_end = plan_positions(sub["x_e"], th_e[idx], sub["v_c"], sub["dt"])[:, -1]
+        prob_p = pursuer_problem(sub, xe_end, opts, with_risk=pursuer_risk)
+        if j == 1:
+            starts = _starts(_heading(sub["x_p"], xe_end), None if wp is None else wp[idx], opts.n_starts,
+                             math.pi / 2, N)
+            starts = torch.cat([starts, zigzag_start(sub["x_p"], xe_end, sub["u_c"] * sub["dt"], N)], 1)
+        else:
+            starts = th_p[idx].unsqueeze(1)
+        res_p, fp = solve_multistart(prob_p, starts, sopts, opts.viol_tol, None if j == 1 else lam_p[idx])
+        # --- evader's argmax given [u]_j
+        xp_end = plan_positions(sub["x_p"], res_p.theta, sub["u_c"], sub["dt"])[:, -1]
+        prob_e = evader_problem(sub, xp_end, opts, true_world=evader_true)
+        if j == 1:
+            starts = _starts(_heading(xp_end, sub["x_e"]), th_e[idx], opts.n_starts, 2 * math.pi / 3, N)
+        else:
+            starts = th_e[idx].unsqueeze(1)
+        res_e, fe = solve_multistart(prob_e, starts, sopts, opts.viol_tol, None if j == 1 else lam_e[idx])
+        lam_p[idx], lam_e[idx] = res_p.lam, res_e.lam
+        if j >= 2:
+            du = _seq_change(res_p.theta, th_p[idx], sub["u_c"])
+            dv = _seq_change(res_e.theta, th_e[idx], sub["v_c"])
+            conv = (du <= opts.tol) & (dv <= opts.tol)
+        else:
+            conv = torch.zeros(idx.numel(), dtype=torch.bool, device=dev)
+        # A 2-cycle (plans equal to those of sweep j-2 but not of j-1) never converges: stop it, unconverged.
+        cyc = torch.zeros_like(conv)
+        if j >= 3:
+            cyc = ~conv & (_seq_change(res_p.theta, prev2_p[idx], sub["u_c"]) <= opts.tol) & \
+                (_seq_change(res_e.theta, prev2_e[idx], sub["v_c"]) <= opts.tol)
+        prev2_p[idx], prev2_e[idx] = th_p[idx], th_e[idx]
+        cycled[idx] = cyc
+        th_p[idx], th_e[idx] = res_p.theta, res_e.theta
+        feas_p[idx], feas_e[idx] = fp, fe
+        sweeps[idx] = j
+        converged[idx] = conv
+        active[idx] = ~(conv | cyc)
+    sol = _finish(info, opts, deciding, th_p, th_e, converged, sweeps, feas_p, feas_e)
+    sol.cycled = cycled
+    return sol
+
+
+def _finish(info, opts, deciding, th_p, th_e, converged, sweeps, feas_p, feas_e, model=pure_pursuit_rollout,
+            objective=None) -> GameSolution:
+    N = opts.N
+    X_p = plan_positions(info["x_p"], th_p, info["u_c"], info["dt"])
+    X_e = plan_positions(info["x_e"], th_e, info["v_c"], info["dt"])
+    t_h = _horizon_times(info["t"], info["dt"], N)
+    if deciding == "pursuer":
+        w = nominal_obstacle(info["x_w0"].unsqueeze(-2), info["rho_bar"].unsqueeze(-2), t_h)
+        w0 = nominal_obstacle(info["x_w0"], info["rho_bar"], info["t"])
+        X, x0, feas = X_p, info["x_p"], feas_p
+        if objective is None:
+            objective = pursuer_problem(info, X_e[:, -1], opts, True).objective(th_p)
+    else:
+        w = true_obstacle(info["x_w0"].unsqueeze(-2), info["rho"].unsqueeze(-2), t_h)
+        w0 = true_obstacle(info["x_w0"], info["rho"], info["t"])
+        X, x0, feas = X_e, info["x_e"], feas_e
+        if objective is None:
+            objective = evader_problem(info, X_p[:, -1], opts, True).objective(th_e)
+    r_o = info["r_o"]
+    viol = (r_o.unsqueeze(-1) ** 2 - ((X - w) ** 2).sum(-1)).amax(-1).clamp_min(0.0)
+    seg = segment_violation(x0, X, w0, w, r_o)
+    feasible = feas & (viol <= opts.viol_tol)
+    return GameSolution(th_p, th_e, converged, sweeps, viol, feasible, seg, objective, X_p, X_e)
+
+
+def solve_deceptive(
+    info: TensorDict, opts: GSOptions, alpha_o: float, alpha_d: float, warm_e: Tensor | None = None,
+    model: PursuerModel = pure_pursuit_rollout,
+) -> GameSolution:
+    """E_d for ``B`` decisions (one multi-start optimisation; ``sweeps = 1``)."""
+    N, B = opts.N, info.shape[0]
+    dev, dt_ = info["x_e"].device, info["x_e"].dtype
+    ao = torch.full((B,), float(alpha_o), dtype=dt_, device=dev)
+    ad = torch.full((B,), float(alpha_d), dtype=dt_, device=dev)
+    prob = deceptive_problem(info, opts, ao, ad, model)
+    flee = _heading(info["x_p"], info["x_e"])
+    to_obs = _heading(info["x_e"], prob.w_end)
+    starts = torch.cat([fan_starts(flee, opts.n_starts, 2 * math.pi / 3, N), fan_starts(to_obs, 3, math.pi / 4, N)], 1)
+    if warm_e is not None:
+        ok = ~torch.isnan(warm_e).any(-1)
+        w = torch.where(ok.unsqueeze(-1), warm_e, flee.unsqueeze(-1).expand(B, N))
+        starts = torch.cat([w.unsqueeze(1), starts], 1)
+    res, fe = solve_multistart(prob, starts, opts.solver or SolverOptions(), opts.viol_tol)
+    th_e = res.theta
+    X_e = plan_positions(info["x_e"], th_e, info["v_c"], info["dt"])
+    xh = model(info["x_p"], X_e, info["x_e"], info["u_c"], info["dt"])
+    ones = torch.ones(B, dtype=torch.bool, device=dev)
+    sol = _finish(info, opts, "evader", torch.zeros(B, N, dtype=dt_, device=dev), th_e, res.converged, ones.long(),
+                  ones, fe, objective=prob.objective(th_e))
+    sol.lookahead_p = xh
+    return sol

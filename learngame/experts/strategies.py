@@ -1,0 +1,250 @@
+"""RHC expert strategies (Algorithm 1 and E_d) behind the :class:`Strategy` interface, and their factories.
+
+Registry specs (``learngame.strategies.registry``): pursuer ``rhc`` -> :func:`make_rhc_pursuer` (P_o when
+his ``Q = 0``, else P_r; Q and the uncertainty parametrisation come from his information set), evader
+``rhc`` -> :func:`make_rhc_evader` (E_o), evader ``deceptive`` -> :func:`make_deceptive_evader` (E_d).
+
+Each strategy keeps per-row warm starts (its previous plan shifted by one step, last heading
+repeated) for both players, cleared by :meth:`reset` or automatically for rows at ``t == 0``. ``act``
+returns ``action [B, 2]``, ``lookahead [B, N, 2]`` (own plan), ``lookahead_opponent [B, N, 2]`` and the
+per-decision diagnostics (also kept in ``last_stats``): ``converged, sweeps, violation, feasible,
+seg_violation, objective, wall_time``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from tensordict import TensorDict
+from torch import Tensor
+
+from learngame.config import ConfigError, ScenarioConfig
+from learngame.experts.gauss_seidel import GameSolution, GSOptions, solve_deceptive, solve_game
+from learngame.experts.solver import SolverOptions
+from learngame.game.dynamics import heading_to_velocity
+from learngame.game.sensitivity import RELEVANCE_FUNCTIONS
+from learngame.info import PURSUER_KEYS
+from learngame.strategies.base import Strategy
+from learngame.strategies.registry import settings_from
+
+
+@dataclass
+class RHCSettings:
+    """Settings of the RHC experts (``<player>.settings`` in YAML)."""
+
+    N: int = 10
+    """Horizon length in steps (paper: 10, or 5 with dt = 0.2)."""
+    tol: float = 5e-3
+    """Gauss-Seidel convergence threshold (Frobenius norm of the N-step velocity change, paper 5e-3)."""
+    max_sweeps: int = 20
+    """Gauss-Seidel iteration cap."""
+    n_starts: int = 5
+    """Constant-heading starts per single optimisation (in addition to the warm start)."""
+    relevance: str | None = None
+    """Relevance function of the pursuer's risk; default: the scenario's."""
+    risk_time: str = "absolute"
+    """Time in the pursuer's sensitivity: ``absolute`` (``t_k + i dt``, default) or ``horizon`` (``i dt``)."""
+    safe_segments: bool = False
+    """Enlarge the sample constraints so that straight segments between samples stay clear as well."""
+    margin: float = 0.0
+    """Extra clearance added to r_o in the player's own constraints."""
+    warm_start: bool = True
+    """Reuse the previous decision's plans (shifted one step)."""
+    max_iter: int = 40
+    """Newton iterations per single optimisation."""
+    device: str | None = None
+    """Solve on this device (default: the information set's)."""
+    dtype: str | None = None
+    """Solve in this dtype (float32/float64; default: the information set's)."""
+
+    def validate(self, prefix: str) -> None:
+        if self.N < 1:
+            raise ConfigError(f"{prefix}.N: must be >= 1, got {self.N}")
+        if self.tol <= 0:
+            raise ConfigError(f"{prefix}.tol: must be > 0, got {self.tol}")
+        if self.max_sweeps < 1:
+            raise ConfigError(f"{prefix}.max_sweeps: must be >= 1, got {self.max_sweeps}")
+        if self.n_starts < 1:
+            raise ConfigError(f"{prefix}.n_starts: must be >= 1, got {self.n_starts}")
+        if self.max_iter < 1:
+            raise ConfigError(f"{prefix}.max_iter: must be >= 1, got {self.max_iter}")
+        if self.margin < 0:
+            raise ConfigError(f"{prefix}.margin: must be >= 0, got {self.margin}")
+        if self.relevance is not None and self.relevance not in RELEVANCE_FUNCTIONS:
+            raise ConfigError(f"{prefix}.relevance: unknown {self.relevance!r}; choose from {sorted(RELEVANCE_FUNCTIONS)}")
+        if self.risk_time not in ("absolute", "horizon"):
+            raise ConfigError(f"{prefix}.risk_time: must be 'absolute' or 'horizon', got {self.risk_time!r}")
+        if self.dtype is not None and self.dtype not in ("float32", "float64"):
+            raise ConfigError(f"{prefix}.dtype: must be float32 or float64, got {self.dtype!r}")
+
+
+@dataclass
+class DeceptiveSettings(RHCSettings):
+    """Settings of the deceptive evader E_d (paper: pure deception, alpha_o = 0, alpha_d = 1)."""
+
+    alpha_o: float = 0.0
+    """Weight of the original payoff J."""
+    alpha_d: float = 1.0
+    """Weight of the deception payoff D."""
+    pursuer_model: str = "pure_pursuit"
+    """The evader's model of the pursuer's feedback law (``pure_pursuit``, or ``module:function`` with the
+    signature of ``learngame.game.dynamics.pure_pursuit_rollout``)."""
+
+    def validate(self, prefix: str) -> None:
+        super().validate(prefix)
+        if self.alpha_o < 0 or self.alpha_d < 0 or self.alpha_o + self.alpha_d == 0:
+            raise ConfigError(f"{prefix}.alpha_o: alpha_o, alpha_d must be >= 0 and not both 0")
+        if self.pursuer_model != "pure_pursuit" and ":" not in self.pursuer_model:
+            raise ConfigError(f"{prefix}.pursuer_model: 'pure_pursuit' or 'module:function', got {self.pursuer_model!r}")
+
+
+def _resolve_model(name: str):
+    from learngame.game.dynamics import pure_pursuit_rollout
+
+    if name == "pure_pursuit":
+        return pure_pursuit_rollout
+    import importlib
+
+    mod, fn = name.split(":", 1)
+    return getattr(importlib.import_module(mod), fn)
+
+
+class _RHCBase(Strategy):
+    """Shared machinery: settings -> options, device/dtype moves, warm starts, outputs."""
+
+    def __init__(self, settings: RHCSettings, scenario: ScenarioConfig):
+        self.settings = settings
+        self.opts = GSOptions(
+            N=settings.N, tol=settings.tol, max_sweeps=settings.max_sweeps, n_starts=settings.n_starts,
+            margin=settings.margin, safe_segments=settings.safe_segments,
+            relevance=settings.relevance or scenario.relevance, risk_time=settings.risk_time, solver=SolverOptions(max_iter=settings.max_iter),
+        )
+        self._warm_p: Tensor | None = None
+        self._warm_e: Tensor | None = None
+        self.last_stats: TensorDict | None = None
+
+    # -- state ------------------------------------------------------------------------------------
+    def reset(self, info: TensorDict, mask: Tensor | None = None) -> None:
+        if mask is None or self._warm_p is None:
+            self._warm_p = self._warm_e = None
+            return
+        m = mask.to(self._warm_p.device).unsqueeze(-1)
+        self._warm_p = torch.where(m, torch.nan, self._warm_p)
+        self._warm_e = torch.where(m, torch.nan, self._warm_e)
+
+    def _warm(self, info: TensorDict) -> tuple[Tensor | None, Tensor | None]:
+        if not self.settings.warm_start or self._warm_p is None or self._warm_p.shape[0] != info.shape[0]:
+            return None, None
+        fresh = (info["t"] == 0).unsqueeze(-1)
+        wp = torch.where(fresh, torch.nan, self._warm_p)
+        we = torch.where(fresh, torch.nan, self._warm_e)
+        return wp, we
+
+    def _store(self, sol: GameSolution) -> None:
+        def shift(th: Tensor) -> Tensor:
+            return torch.cat([th[:, 1:], th[:, -1:]], 1)
+
+        self._warm_p, self._warm_e = shift(sol.theta_p), shift(sol.theta_e)
+
+    def _prepare(self, info: TensorDict) -> TensorDict:
+        dev = torch.device(self.settings.device) if self.settings.device else info.device or info["x_p"].device
+        out = info.to(dev)
+        if self.settings.dtype is not None:
+            dt = {"float32": torch.float32, "float64": torch.float64}[self.settings.dtype]
+            out = out.apply(lambda x: x.to(dt) if x.is_floating_point() else x)
+        return out
+
+    def _output(self, info: TensorDict, sol: GameSolution, own: str, wall: float) -> TensorDict:
+        like = info["x_p"]
+        if own == "pursuer":
+            th, speed, look, opp = sol.theta_p, info["u_c"], sol.lookahead_p, sol.lookahead_e
+        else:
+            th, speed, look, opp = sol.theta_e, info["v_c"], sol.lookahead_e, sol.lookahead_p
+        act = heading_to_velocity(th[:, :1], speed.to(th.dtype).to(th.device))[:, 0]
+        stats = sol.stats()
+        B = info.shape[0]
+        stats["wall_time"] = torch.full((B,), wall / max(B, 1), dtype=torch.float64, device=stats.device)
+        self.last_stats = stats
+        cast = lambda x: x.to(dtype=like.dtype, device=like.device)  # noqa: E731
+        out = TensorDict(
+            {"action": cast(act), "lookahead": cast(look), "lookahead_opponent": cast(opp)}, batch_size=info.batch_size
+        )
+        for k in ("converged", "sweeps", "violation", "feasible", "seg_violation"):
+            out[k] = stats[k].to(like.device)
+        return out
+
+
+class RHCPursuer(_RHCBase):
+    """Pursuer_Game of Algorithm 1: P_r with his RCS risk (``info["Q"]``), P_o where ``Q = 0``."""
+
+    player = "pursuer"
+
+    def act(self, info: TensorDict) -> TensorDict:
+        extra = set(info.keys()) - set(PURSUER_KEYS)
+        if extra:
+            raise ValueError(f"RHCPursuer: information set holds keys outside I_P: {sorted(extra)}")
+        t0 = time.perf_counter()
+        x = self._prepare(info)
+        wp, we = self._warm(x)
+        sol = solve_game(x, self.opts, "pursuer", wp, we)
+        self._store(sol)
+        return self._output(info, sol, "pursuer", time.perf_counter() - t0)
+
+
+class RHCEvader(_RHCBase):
+    """Evader_Game of Algorithm 1 (E_o): her argmax against the TRUE obstacle."""
+
+    player = "evader"
+
+    def act(self, info: TensorDict) -> TensorDict:
+        t0 = time.perf_counter()
+        x = self._prepare(info)
+        wp, we = self._warm(x)
+        sol = solve_game(x, self.opts, "evader", wp, we)
+        self._store(sol)
+        return self._output(info, sol, "evader", time.perf_counter() - t0)
+
+
+class DeceptiveEvader(_RHCBase):
+    """E_d: maximise ``alpha_o J + alpha_d D`` against a pursuer model (pure pursuit by default)."""
+
+    player = "evader"
+
+    def __init__(self, settings: DeceptiveSettings, scenario: ScenarioConfig):
+        super().__init__(settings, scenario)
+        self.model = _resolve_model(settings.pursuer_model)
+
+    def act(self, info: TensorDict) -> TensorDict:
+        t0 = time.perf_counter()
+        x = self._prepare(info)
+        _, we = self._warm(x)
+        s: DeceptiveSettings = self.settings  # type: ignore[assignment]
+        sol = solve_deceptive(x, self.opts, s.alpha_o, s.alpha_d, we, self.model)
+        self._store(sol)
+        return self._output(info, sol, "evader", time.perf_counter() - t0)
+
+
+def _check_player(player: str, expected: str, name: str) -> None:
+    if player != expected:
+        raise ConfigError(f"{player}.strategy: {name!r} is a strategy of the {expected}, not of the {player}")
+
+
+def make_rhc_pursuer(player: str, settings: dict[str, Any], scenario: ScenarioConfig) -> Strategy:
+    """Registry factory of the pursuer ``rhc`` spec (:class:`RHCSettings`)."""
+    _check_player(player, "pursuer", "rhc")
+    return RHCPursuer(settings_from(RHCSettings, player, settings), scenario)
+
+
+def make_rhc_evader(player: str, settings: dict[str, Any], scenario: ScenarioConfig) -> Strategy:
+    """Registry factory of the evader ``rhc`` spec (E_o, :class:`RHCSettings`)."""
+    _check_player(player, "evader", "rhc")
+    return RHCEvader(settings_from(RHCSettings, player, settings), scenario)
+
+
+def make_deceptive_evader(player: str, settings: dict[str, Any], scenario: ScenarioConfig) -> Strategy:
+    """Registry factory of the evader ``deceptive`` spec (E_d, :class:`DeceptiveSettings`)."""
+    _check_player(player, "evader", "deceptive")
+    return DeceptiveEvader(settings_from(DeceptiveSettings, player, settings), scenario)
