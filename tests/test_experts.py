@@ -116,6 +116,23 @@ def test_infeasible_decision_is_flagged():
     assert bool((sol.violation > 1e-3).all())
 
 
+def test_plans_accepted_as_feasible_satisfy_the_strict_constraint():
+    """The referee's collision test is strict (|x - x_w| < r_o): an accepted plan may not touch it."""
+    from learngame.game.dynamics import constraint_g, true_obstacle
+
+    from learngame.experts.solver import SolverOptions
+
+    # An iteration cap leaves some solves unconverged, slightly outside the solver's internal tightening.
+    info = random_info("E_o", 64, seed=9)
+    opts = GSOptions(N=6, n_starts=2, solver=SolverOptions(max_iter=20))
+    sol = solve_deceptive(info, opts, 0.0, 1.0)
+    t_h = info["t"].unsqueeze(-1) + info["dt"].unsqueeze(-1) * torch.arange(1, 7, dtype=D)
+    w = true_obstacle(info["x_w0"].unsqueeze(1), info["rho"].unsqueeze(1), t_h)
+    g = constraint_g(sol.lookahead_e, w, info["r_o"].unsqueeze(-1))
+    assert bool(sol.feasible.any())
+    assert float(g[sol.feasible].max()) <= 0.0
+
+
 def test_safe_segments_keep_segments_clear():
     info = random_info("E_o", 16, seed=6)
     sol = solve_deceptive(info, GSOptions(N=6, n_starts=3, safe_segments=True), 0.0, 1.0)

@@ -69,8 +69,13 @@ def _horizon_times(t: Tensor, dt: Tensor, N: int) -> Tensor:
 
 
 def _r2(r_o: Tensor, speed: Tensor, rho: Tensor, dt: Tensor, opts: GSOptions) -> Tensor:
+    """Squared radius a plan must keep at its samples.
+
+    Tightened by ``viol_tol``: a plan is accepted as feasible when it violates THIS constraint by at most
+    ``viol_tol``, so an accepted plan still satisfies the true ``g <= 0`` that the strict referee checks.
+    """
     r = r_o + opts.margin
-    r2 = r * r
+    r2 = r * r + opts.viol_tol
     if opts.safe_segments:
         L = (speed + torch.linalg.vector_norm(rho, dim=-1)) * dt
         r2 = r2 + 0.25 * L * L
