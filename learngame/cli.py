@@ -25,6 +25,11 @@ COMMANDS = {
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="learngame", description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--threads", dest="global_threads", type=int, default=None,
+        help="torch intra-op threads (default 1 unless OMP_NUM_THREADS is set: the games' tensors are small, "
+        "and extra threads mostly add contention)",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     for name, (module, help_text) in COMMANDS.items():
         try:
@@ -42,6 +47,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.global_threads is not None or "OMP_NUM_THREADS" not in os.environ:
+        import torch
+
+        torch.set_num_threads(max(1, args.global_threads or 1))
     try:
         return int(args._run(args) or 0)
     except (ConfigError, FileNotFoundError, ValueError, KeyError) as e:

@@ -331,3 +331,10 @@ def test_variants_are_well_formed():
         select_variants("nope")
     alt = load_case_config(get_case("Desensi_Decept_LM"), next(v for v in VARIANTS if v.label == "lm_alt").overrides)
     assert (alt.scenario.x_e0, alt.scenario.x_w0) == ((3.0, 0.0), (2.0, 1.15))
+
+
+def test_cli_case_list_matches_the_case_table():
+    from learngame import paper
+    from learngame.commands import reproduce_paper
+
+    assert reproduce_paper.CASE_NAMES == paper.CASE_NAMES

@@ -17,7 +17,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="DIR", help="dataset folder (overrides the config's out)")
     p.add_argument("--resume", action="store_true", help="continue the dataset already in the output folder")
     p.add_argument("--max-chunks", type=int, metavar="K", help="stop after writing K chunks in this call")
-    p.add_argument("--threads", type=int, metavar="N", help="torch.set_num_threads(N) for this run (default: torch's)")
+    p.add_argument("--threads", type=int, metavar="N", help="torch.set_num_threads(N) for this run (default: learngame --threads, i.e. 1)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="tqdm progress bar with ETA on stderr (default: the config's progress)")
 
