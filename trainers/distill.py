@@ -1,0 +1,734 @@
+"""Distil a neural feedback policy from an RHC expert: behaviour cloning, then DAgger.
+
+Run it with ``learngame distill --config configs/distill/pursuer.yaml [--set key=value ...] [--out DIR]``.
+Everything the run does is in :class:`DistillConfig` and this file reads top to bottom:
+
+1. Sample training scenarios from the distribution; play the expert against the opponent (batched
+   closed loop under the referee) and record every visited state of the trained player with the
+   expert's heading as label -> the behaviour-cloning (BC) dataset (round 0).
+2. Fit the MLP heading policy with an angular / cosine loss on a train split; early-stop on the
+   validation split (split by episode, never by step).
+3. DAgger rounds ``i = 0, 1, ...``: roll out the mixture "expert with probability beta_i, learner
+   otherwise" (per step and episode) against the opponent; relabel EVERY visited state with the
+   batched expert; aggregate (capped by ``dagger.max_samples`` / ``dagger.window_rounds``); refit.
+4. After every round, closed-loop paired evaluation on held-out scenarios of the same distribution
+   (:mod:`learngame.evaluate_distill`): outcome agreement, capture-time difference, heading error on
+   expert-visited states.
+
+The run directory holds ``config.yaml`` (resolved), ``meta.json``, ``metrics.csv`` (one row per epoch),
+``rounds.csv`` (one row per round, closed-loop metrics), ``learning_curves.png``, ``closed_loop.png``
+and ``checkpoints/round_<i>.pt`` (``policy_bc.pt`` = round 0, ``policy.pt`` = last round), saved with
+:func:`learngame.policies.checkpoint.save_policy`. Same seed -> identical metric files.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDict
+from torch import Tensor
+
+from learngame.config import (
+    ConfigError,
+    DistributionConfig,
+    PlayerSpec,
+    ScenarioConfig,
+    load_config,
+    to_dict,
+)
+from learngame.evaluate_distill import Reference, expert_reference, heading_error_deg, paired_evaluation
+from learngame.game.events import Outcome
+from learngame.game.referee import initial_state, referee_step
+from learngame.info import info_for
+from learngame.policies.features import FEATURES, feature_dim, feature_names
+from learngame.policies.mlp import HeadingPolicy, PolicyConfig, PolicyStrategy, normalization_stats
+from learngame.policies.schedules import BetaScheduleConfig
+from learngame.runs import RunDir, seed_everything
+from learngame.scenario import dtype_of, sample_params
+from learngame.simulate import max_steps
+from learngame.strategies.base import Strategy
+from learngame.strategies.registry import make_strategy
+
+PLAYERS = ("pursuer", "evader")
+OTHER = {"pursuer": "evader", "evader": "pursuer"}
+
+
+# ======================================================================================================
+# Settings
+# ======================================================================================================
+
+
+@dataclass
+class DaggerConfig:
+    """DAgger rounds that follow the behaviour-cloning round (``rounds = 0``: plain BC)."""
+
+    rounds: int = 4
+    """Number of DAgger rounds after BC."""
+    episodes: int = 64
+    """Episodes rolled out (and relabelled) per round."""
+    beta: BetaScheduleConfig = field(default_factory=BetaScheduleConfig)
+    """Probability of executing the expert's command in round ``i`` (see learngame.policies.schedules)."""
+    epochs: int = 20
+    """Maximum training epochs per DAgger round (the network is fine-tuned, not re-initialised)."""
+    max_samples: int | None = None
+    """Cap on the aggregated dataset (oldest samples dropped first); ``None``: keep everything."""
+    window_rounds: int | None = None
+    """Keep only the data of the last ``window_rounds`` rounds (the BC round counts); ``None``: all."""
+
+    def validate(self, prefix: str = "dagger") -> None:
+        _at_least(self.rounds, 0, f"{prefix}.rounds")
+        _at_least(self.episodes, 1, f"{prefix}.episodes")
+        _at_least(self.epochs, 1, f"{prefix}.epochs")
+        if self.max_samples is not None:
+            _at_least(self.max_samples, 1, f"{prefix}.max_samples")
+        if self.window_rounds is not None:
+            _at_least(self.window_rounds, 1, f"{prefix}.window_rounds")
+        self.beta.validate(f"{prefix}.beta")
+
+
+@dataclass
+class EvalConfig:
+    """Closed-loop paired evaluation on held-out scenarios of the training distribution."""
+
+    episodes: int = 64
+    """Held-out scenarios (each played by the expert and by the learner against the same opponent)."""
+    seed: int = 1_000_003
+    """Seed of the held-out scenarios (independent of the training draws)."""
+    every_round: bool = True
+    """Evaluate after every round (else only after BC and after the last round)."""
+
+    def validate(self, prefix: str = "eval") -> None:
+        _at_least(self.episodes, 0, f"{prefix}.episodes")
+
+
+@dataclass
+class DistillConfig:
+    """One distillation run: which player, from which expert, against which opponent, and how."""
+
+    name: str = "distill"
+    """Run name (the run folder is ``runs/<name>-<timestamp>`` unless ``--out`` is given)."""
+    player: str = "pursuer"
+    """The player whose policy is trained: ``pursuer`` or ``evader``."""
+    expert: PlayerSpec = field(default_factory=lambda: PlayerSpec("rhc"))
+    """The trained player's expert (a registry spec: ``rhc``, ``deceptive``, ``pure_pursuit`` ...)."""
+    opponent: PlayerSpec = field(default_factory=lambda: PlayerSpec("rhc"))
+    """The other player during rollouts and evaluation: an expert spec or ``checkpoint:PATH`` (learned)."""
+    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+    """Base scenario: speeds, radii, dt, t_max, relevance and event mode (the rest is sampled)."""
+    distribution: DistributionConfig = field(default_factory=DistributionConfig)
+    """Training (and held-out evaluation) scenario distribution."""
+    dataset: str | None = None
+    """BC round's data instead of in-process rollouts: a ``learngame generate`` folder (trainers/generate.py)
+    or a previous run's ``dataset.pt`` (all its rounds become round 0); its player and expert must match.
+    ``None``: collect ``bc_episodes``."""
+    bc_episodes: int = 256
+    """Expert-vs-opponent episodes of the behaviour-cloning round (when ``dataset`` is not given)."""
+    rollout_batch: int = 64
+    """Episodes simulated at once (one batched expert call per step)."""
+    val_fraction: float = 0.2
+    """Fraction of episodes held out for validation / early stopping (split by episode)."""
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    """Network architecture (hidden widths, activation)."""
+    loss: str = "cosine"
+    """Heading loss: ``cosine`` (``1 - cos`` of the angle error) or ``angular`` (squared angle, rad^2)."""
+    batch_size: int = 512
+    """Minibatch size."""
+    lr: float = 3e-3
+    """Adam learning rate at the start of each round."""
+    lr_schedule: str = "cosine"
+    """Per-round learning-rate schedule: ``constant``, ``cosine`` (to ``lr * lr_min_factor``) or ``step``."""
+    lr_min_factor: float = 0.05
+    """``cosine``: final LR as a fraction of ``lr``; ``step``: factor applied every ``lr_step_epochs``."""
+    lr_step_epochs: int = 10
+    """``step``: epochs between LR drops."""
+    weight_decay: float = 0.0
+    """Adam weight decay."""
+    epochs: int = 60
+    """Maximum training epochs of the BC round."""
+    patience: int = 8
+    """Early stopping: stop a round after this many epochs without validation improvement (best kept)."""
+    min_delta: float = 1e-5
+    """Early stopping: improvement smaller than this does not count."""
+    dagger: DaggerConfig = field(default_factory=DaggerConfig)
+    """DAgger rounds."""
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    """Closed-loop evaluation."""
+    seed: int = 0
+    """Seed of every random draw (scenarios, splits, mixture, initialisation, minibatches)."""
+    device: str = "cpu"
+    """Torch device of the simulation and the training."""
+    dtype: str = "float64"
+    """Simulation dtype (the network trains in float32)."""
+    tensorboard: bool = False
+    """Also log scalars with torchrl's TensorboardLogger (needs the ``tensorboard`` package)."""
+    plots: bool = True
+    """Write the learning-curve figures."""
+    save_dataset: bool = True
+    """Write the aggregated, relabelled dataset (``dataset.pt``: obs, target, episode, round, val) after every
+    round, so the expensive expert labels can be reused (``dataset: <run dir>/dataset.pt``)."""
+    progress: bool = False
+    """Show progress bars while rolling out."""
+
+    def validate(self) -> None:
+        if self.player not in PLAYERS:
+            raise ConfigError(f"player: must be 'pursuer' or 'evader', got {self.player!r}")
+        if self.loss not in LOSSES:
+            raise ConfigError(f"loss: unknown {self.loss!r}; choose from {sorted(LOSSES)}")
+        if self.lr_schedule not in ("constant", "cosine", "step"):
+            raise ConfigError(f"lr_schedule: must be constant, cosine or step, got {self.lr_schedule!r}")
+        if self.dtype not in ("float32", "float64"):
+            raise ConfigError(f"dtype: must be float32 or float64, got {self.dtype!r}")
+        _at_least(self.bc_episodes, 2, "bc_episodes")
+        _at_least(self.rollout_batch, 1, "rollout_batch")
+        _at_least(self.batch_size, 1, "batch_size")
+        _at_least(self.epochs, 1, "epochs")
+        _at_least(self.patience, 1, "patience")
+        _at_least(self.lr_step_epochs, 1, "lr_step_epochs")
+        if not 0.0 < self.val_fraction < 1.0:
+            raise ConfigError(f"val_fraction: must lie in (0, 1), got {self.val_fraction}")
+        if not (self.lr > 0 and math.isfinite(self.lr)):
+            raise ConfigError(f"lr: must be > 0, got {self.lr}")
+        if not 0.0 < self.lr_min_factor <= 1.0:
+            raise ConfigError(f"lr_min_factor: must lie in (0, 1], got {self.lr_min_factor}")
+        if self.weight_decay < 0:
+            raise ConfigError(f"weight_decay: must be >= 0, got {self.weight_decay}")
+        self.scenario.validate("scenario")
+        self.distribution.validate("distribution")
+        if hasattr(self.policy, "validate"):
+            self.policy.validate()
+        self.dagger.validate("dagger")
+        self.eval.validate("eval")
+
+
+def _at_least(value: int, low: int, key: str) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ConfigError(f"{key}: must be an integer >= {low}, got {value!r}")
+
+
+def load_distill_config(path: str | Path | None, overrides: list[str] | None = None) -> DistillConfig:
+    """:class:`DistillConfig` from YAML (``inherit:`` supported) plus ``key=value`` overrides."""
+    return load_config(DistillConfig, path, overrides)
+
+
+# ======================================================================================================
+# Data: closed-loop rollouts with expert relabelling
+# ======================================================================================================
+
+
+def build_strategies(cfg: DistillConfig) -> tuple[Strategy, Strategy]:
+    """Fresh (expert, opponent) instances (fresh = no warm-start memory from earlier rollouts)."""
+    expert = make_strategy(cfg.player, cfg.expert.strategy, cfg.expert.settings, cfg.scenario, cfg.device)
+    other = OTHER[cfg.player]
+    opponent = make_strategy(other, cfg.opponent.strategy, cfg.opponent.settings, cfg.scenario, cfg.device)
+    return expert, opponent
+
+
+def unit(x: Tensor) -> Tensor:
+    return x / torch.linalg.vector_norm(x, dim=-1, keepdim=True).clamp_min(1e-12)
+
+
+@torch.no_grad()
+def rollout_relabel(
+    params: TensorDict,
+    player: str,
+    expert: Strategy,
+    opponent: Strategy,
+    learner: Strategy | None = None,
+    beta: float = 1.0,
+    generator: torch.Generator | None = None,
+    mode: str = "discrete",
+) -> tuple[TensorDict, Tensor]:
+    """Play ``B`` episodes of the mixture policy against ``opponent``; label every visited state.
+
+    At each step the trained player's information set goes to the expert (always: it is the label) and,
+    when ``learner`` is given, to the learner; the expert's command is executed with probability
+    ``beta`` per row (DAgger's mixture ``beta pi* + (1 - beta) pi_hat``), the learner's otherwise.
+    The expert is reset at the start, so its warm starts follow the visited states. Only the rows still
+    running are handed to the strategies (see :func:`learngame.evaluate_distill.closed_loop`).
+
+    Returns ``(samples [M], outcome [B])``: ``samples`` holds ``obs`` (features, float32), ``target``
+    (unit expert heading, float32), ``row`` (episode row) and ``step`` of every running step.
+    """
+    state = initial_state(params)
+    other = OTHER[player]
+    features = FEATURES[player]
+    for strat, who in ((expert, player), (opponent, other), (learner, player)):
+        if strat is not None:
+            strat.reset(info_for(who, state, params))
+    B = params.batch_size[0]
+    out: list[TensorDict] = []
+    for _ in range(max_steps(params)):
+        running = state["outcome"] == Outcome.running
+        if not bool(running.any()):
+            break
+        # One draw per row and step whatever the number of running rows: same seed -> same mixture.
+        draw = torch.rand(B, generator=generator, device=generator.device if generator is not None else "cpu")
+        idx = running.nonzero()[:, 0]
+        sub_state, sub_params = state[idx], params[idx]
+        info = info_for(player, sub_state, sub_params)
+        a_exp = expert.act(info)["action"]
+        a = a_exp
+        if learner is not None and beta < 1.0:
+            a_lrn = learner.act(info)["action"].to(a_exp.dtype)
+            use_exp = (draw[idx.to(draw.device)] < beta).to(a_exp.device).unsqueeze(-1)
+            a = torch.where(use_exp, a_exp, a_lrn)
+        a_opp = opponent.act(info_for(other, sub_state, sub_params))["action"]
+        out.append(
+            TensorDict(
+                {"obs": features(info).float(), "target": unit(a_exp).float(), "row": idx, "step": sub_state["step"]},
+                batch_size=[idx.numel()],
+            )
+        )
+        full = torch.zeros_like(state["x_p"])
+        a_full, opp_full = full.index_copy(0, idx, a.to(full.dtype)), full.index_copy(0, idx, a_opp.to(full.dtype))
+        u, v = (a_full, opp_full) if player == "pursuer" else (opp_full, a_full)
+        state = referee_step(state, params, u, v, mode)
+    return torch.cat(out), state["outcome"]
+
+
+class Aggregate:
+    """The aggregated DAgger dataset: samples with their episode id, round and split flag.
+
+    Episodes are assigned to validation with probability ``val_fraction`` when they are added, so a
+    split never cuts an episode. ``max_samples`` / ``window_rounds`` drop the oldest data.
+    """
+
+    def __init__(self, val_fraction: float, generator: torch.Generator) -> None:
+        self.val_fraction = val_fraction
+        self.generator = generator
+        self.data: TensorDict | None = None
+        self.episodes = 0
+
+    def add(self, samples: TensorDict, n_episodes: int, round_idx: int) -> None:
+        is_val = torch.rand(n_episodes, generator=self.generator) < self.val_fraction
+        if n_episodes >= 2:  # never leave a split empty
+            is_val[0], is_val[1] = False, True
+        rows = samples["row"].cpu()
+        samples = samples.clone()
+        samples["episode"] = rows + self.episodes
+        samples["round"] = torch.full_like(rows, round_idx)
+        samples["val"] = is_val[rows].to(samples["obs"].device)
+        self.episodes += n_episodes
+        self.data = samples if self.data is None else torch.cat([self.data, samples])
+
+    def trim(self, max_samples: int | None, window_rounds: int | None, current_round: int) -> None:
+        assert self.data is not None
+        if window_rounds is not None:
+            self.data = self.data[self.data["round"] > current_round - window_rounds]
+        if max_samples is not None and self.data.batch_size[0] > max_samples:
+            self.data = self.data[-max_samples:]
+
+    def split(self) -> tuple[TensorDict, TensorDict]:
+        assert self.data is not None
+        val = self.data["val"]
+        return self.data[~val], self.data[val]
+
+
+# ======================================================================================================
+# Training
+# ======================================================================================================
+
+
+def cosine_loss(pred: Tensor, target: Tensor) -> Tensor:
+    """``1 - cos(angle)`` between unit headings (batch mean)."""
+    return (1.0 - (pred * target).sum(-1)).mean()
+
+
+def angular_loss(pred: Tensor, target: Tensor) -> Tensor:
+    """Squared signed angle between the headings, rad^2 (batch mean); no wrap-around by construction."""
+    cross = pred[..., 0] * target[..., 1] - pred[..., 1] * target[..., 0]
+    return torch.atan2(cross, (pred * target).sum(-1)).square().mean()
+
+
+LOSSES = {"cosine": cosine_loss, "angular": angular_loss}
+
+
+def make_scheduler(opt: torch.optim.Optimizer, cfg: DistillConfig, epochs: int) -> torch.optim.lr_scheduler.LRScheduler:
+    if cfg.lr_schedule == "cosine":
+        return torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(epochs, 1), eta_min=cfg.lr * cfg.lr_min_factor)
+    if cfg.lr_schedule == "step":
+        return torch.optim.lr_scheduler.StepLR(opt, step_size=cfg.lr_step_epochs, gamma=cfg.lr_min_factor)
+    return torch.optim.lr_scheduler.LambdaLR(opt, lambda _: 1.0)
+
+
+@torch.no_grad()
+def evaluate_split(net: HeadingPolicy, data: TensorDict, loss_fn, batch: int = 65536) -> dict[str, float]:
+    """Loss and heading error (degrees) of ``net`` on a split."""
+    net.eval()
+    n = data.batch_size[0]
+    if n == 0:
+        return {"loss": float("nan"), "heading_err_deg": float("nan")}
+    loss, err = 0.0, []
+    for s in range(0, n, batch):
+        d = data[s : s + batch]
+        pred = net(d["obs"])
+        loss += float(loss_fn(pred, d["target"])) * d.batch_size[0]
+        err.append(heading_error_deg(pred, d["target"]))
+    return {"loss": loss / n, "heading_err_deg": float(torch.cat(err).mean())}
+
+
+def fit(
+    net: HeadingPolicy,
+    train: TensorDict,
+    val: TensorDict,
+    cfg: DistillConfig,
+    epochs: int,
+    generator: torch.Generator,
+    round_idx: int,
+) -> list[dict[str, Any]]:
+    """Train ``net`` in place; early-stop on the validation loss and keep the best weights.
+
+    Returns one metrics row per epoch; epoch 0 is measured before any update.
+    """
+    loss_fn = LOSSES[cfg.loss]
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    sched = make_scheduler(opt, cfg, epochs)
+    monitor = val if val.batch_size[0] > 0 else train
+    rows = []
+
+    def record(epoch: int, train_loss: float) -> dict[str, Any]:
+        tr = evaluate_split(net, train, loss_fn)
+        va = evaluate_split(net, val, loss_fn)
+        row = {
+            "round": round_idx, "epoch": epoch, "lr": opt.param_groups[0]["lr"],
+            "train_loss": train_loss if epoch > 0 else tr["loss"], "train_eval_loss": tr["loss"],
+            "train_heading_err_deg": tr["heading_err_deg"], "val_loss": va["loss"],
+            "val_heading_err_deg": va["heading_err_deg"], "n_train": train.batch_size[0], "n_val": val.batch_size[0],
+        }
+        rows.append(row)
+        return row
+
+    record(0, float("nan"))
+    best = evaluate_split(net, monitor, loss_fn)["loss"]
+    best_state = copy.deepcopy(net.state_dict())
+    bad = 0
+    n = train.batch_size[0]
+    for epoch in range(1, epochs + 1):
+        net.train()
+        perm = torch.randperm(n, generator=generator).to(train.device)
+        total = 0.0
+        for s in range(0, n, cfg.batch_size):
+            d = train[perm[s : s + cfg.batch_size]]
+            loss = loss_fn(net(d["obs"]), d["target"])
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * d.batch_size[0]
+        row = record(epoch, total / max(n, 1))
+        sched.step()
+        score = row["val_loss"] if monitor is val else row["train_eval_loss"]
+        if score < best - cfg.min_delta:
+            best, best_state, bad = score, copy.deepcopy(net.state_dict()), 0
+        else:
+            bad += 1
+            if bad >= cfg.patience:
+                break
+    net.load_state_dict(best_state)
+    rows[-1]["best_monitor_loss"] = best
+    return rows
+
+
+# ======================================================================================================
+# The run
+# ======================================================================================================
+
+
+def _sample(cfg: DistillConfig, n: int, generator: torch.Generator) -> TensorDict:
+    return sample_params(cfg.distribution, cfg.scenario, n, generator, cfg.device, dtype_of(cfg.dtype))
+
+
+def collect(
+    cfg: DistillConfig,
+    n_episodes: int,
+    generator: torch.Generator,
+    learner: Strategy | None = None,
+    beta: float = 1.0,
+) -> tuple[TensorDict, dict[str, int]]:
+    """``n_episodes`` relabelled episodes in batches of ``rollout_batch`` (fresh expert instances)."""
+    chunks, outcomes = [], []
+    done = 0
+    it = range(0, n_episodes, cfg.rollout_batch)
+    if cfg.progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc=f"rollouts beta={beta:.2f}", unit="batch")
+    for s in it:
+        b = min(cfg.rollout_batch, n_episodes - s)
+        params = _sample(cfg, b, generator)
+        expert, opponent = build_strategies(cfg)
+        samples, outcome = rollout_relabel(
+            params, cfg.player, expert, opponent, learner, beta, generator, cfg.scenario.event_mode
+        )
+        samples["row"] = samples["row"] + done
+        chunks.append(samples)
+        outcomes.append(outcome)
+        done += b
+    outcome = torch.cat(outcomes)
+    from learngame.evaluate_distill import outcome_counts
+
+    return torch.cat(chunks), outcome_counts(outcome)
+
+
+SAMPLE_KEYS = ("obs", "target", "episode", "round", "val", "step")
+
+
+def save_samples(path: Path, data: TensorDict, cfg: DistillConfig) -> Path:
+    """Write relabelled samples as plain tensors plus the player/expert they belong to (atomic)."""
+    import os
+
+    blob = {k: data[k].cpu() for k in SAMPLE_KEYS}
+    blob["meta"] = {"format": "learngame-distill-samples", "player": cfg.player, "expert": to_dict(cfg.expert),
+                    "feature_names": list(feature_names(cfg.player))}
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(blob, tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def _saved_samples(cfg: DistillConfig, path: Path) -> tuple[TensorDict, int, dict[str, int]]:
+    blob = torch.load(path, map_location=cfg.device, weights_only=True)
+    meta = blob.get("meta", {}) if isinstance(blob, dict) else {}
+    if meta.get("format") != "learngame-distill-samples":
+        raise ConfigError(f"dataset: {path} is neither a generated dataset folder nor a distill dataset.pt")
+    want = {"player": cfg.player, "expert": to_dict(cfg.expert), "feature_names": list(feature_names(cfg.player))}
+    for k, v in want.items():
+        if meta.get(k) != v:
+            raise ConfigError(f"dataset: {path} holds {k}={meta.get(k)}, the config needs {v}")
+    episode_ids, row = torch.unique(blob["episode"], return_inverse=True)
+    samples = TensorDict({"obs": blob["obs"], "target": blob["target"], "row": row, "step": blob["step"]},
+                         batch_size=[row.numel()])
+    return samples, int(episode_ids.numel()), {}
+
+
+def dataset_samples(cfg: DistillConfig) -> tuple[TensorDict, int, dict[str, int]]:
+    """The BC round's samples from a generated expert dataset (a ``learngame generate`` folder) or from a
+    previous run's ``dataset.pt``: ``(samples, n_episodes, outcome counts)``."""
+    from learngame.evaluate_distill import outcome_counts
+    from trainers.generate import load_dataset, load_episodes, read_manifest
+
+    path = Path(cfg.dataset)  # type: ignore[arg-type]
+    if path.is_file():
+        return _saved_samples(cfg, path)
+    manifest = read_manifest(path)
+    if list(manifest[f"{cfg.player}_features"]) != list(feature_names(cfg.player)):
+        raise ConfigError(f"dataset: {path} was generated with other {cfg.player} features than this learngame's")
+    used = manifest["config"].get("game", {}).get(cfg.player, {})
+    want = {"strategy": cfg.expert.strategy, "settings": dict(cfg.expert.settings)}
+    if used and (used.get("strategy"), dict(used.get("settings") or {})) != (want["strategy"], want["settings"]):
+        raise ConfigError(f"dataset: {path} holds a {cfg.player} expert {used}, the config's expert is {want}")
+    steps = load_dataset(path, device=cfg.device)
+    episode_ids, row = torch.unique(steps["episode"], return_inverse=True)
+    samples = TensorDict(
+        {"obs": steps[(cfg.player, "obs")].float(), "target": unit(steps[(cfg.player, "heading")]).float(),
+         "row": row, "step": steps["step"]},
+        batch_size=steps.batch_size,
+    )
+    return samples, int(episode_ids.numel()), outcome_counts(load_episodes(path)["outcome"])
+
+
+def make_net(cfg: DistillConfig, train_obs: Tensor) -> HeadingPolicy:
+    """A fresh policy with input normalisation from the BC training split."""
+    net = HeadingPolicy(feature_dim(cfg.player), cfg.policy).to(cfg.device)
+    net.set_normalization(*normalization_stats(train_obs))
+    return net
+
+
+def expert_source_digest() -> str:
+    """SHA-256 of the expert solvers' sources (learngame/experts/*.py): which expert version labelled the data."""
+    import hashlib
+
+    import learngame
+
+    h = hashlib.sha256()
+    for f in sorted((Path(learngame.__file__).parent / "experts").glob("*.py")):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def save_checkpoint(path: Path, net: HeadingPolicy, cfg: DistillConfig, dataset: dict, metrics: dict) -> Path:
+    from learngame.policies.checkpoint import save_policy
+
+    return save_policy(
+        path, net, player=cfg.player, policy_cfg=cfg.policy, train_config=to_dict(cfg), dataset=dataset,
+        metrics=metrics,
+    )
+
+
+def plot_curves(run: RunDir, epoch_rows: list[dict], round_rows: list[dict]) -> None:
+    """``learning_curves.png`` (losses, validation heading error) and ``closed_loop.png`` (per round)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x = list(range(len(epoch_rows)))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for key, label in (("train_eval_loss", "train"), ("val_loss", "validation")):
+        axes[0].plot(x, [r[key] for r in epoch_rows], label=label)
+    for key, label in (("train_heading_err_deg", "train"), ("val_heading_err_deg", "validation")):
+        axes[1].plot(x, [r[key] for r in epoch_rows], label=label)
+    starts = [i for i, r in enumerate(epoch_rows) if r["epoch"] == 0]
+    for ax in axes:
+        for i in starts[1:]:
+            ax.axvline(i, color="grey", ls=":", lw=0.8)
+        ax.set_xlabel("epoch (all rounds; dotted = new DAgger round)")
+        ax.legend()
+    axes[0].set_ylabel("loss")
+    axes[0].set_yscale("log")
+    axes[1].set_ylabel("mean heading error (deg)")
+    fig.tight_layout()
+    fig.savefig(run.path("learning_curves.png"), dpi=110)
+    plt.close(fig)
+    rr = [r for r in round_rows if "outcome_agreement" in r]
+    if rr:
+        fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+        rounds = [r["round"] for r in rr]
+        for ax, key, target in (
+            (axes[0], "outcome_agreement", 0.9),
+            (axes[1], "capture_time_rel_diff_median", 0.1),
+            (axes[2], "heading_error_deg_mean", 5.0),
+        ):
+            ax.plot(rounds, [r[key] for r in rr], "o-")
+            ax.axhline(target, color="red", ls="--", lw=0.8, label="target")
+            ax.set_xlabel("round (0 = BC)")
+            ax.set_title(key)
+            ax.legend()
+        fig.tight_layout()
+        fig.savefig(run.path("closed_loop.png"), dpi=110)
+        plt.close(fig)
+
+
+def _make_logger(cfg: DistillConfig, run: RunDir):
+    if not cfg.tensorboard:
+        return None
+    try:
+        from torchrl.record.loggers.tensorboard import TensorboardLogger
+
+        return TensorboardLogger(exp_name=cfg.name, log_dir=str(run.path("tensorboard")))
+    except ImportError as e:
+        raise ConfigError(f"tensorboard: needs the tensorboard package ({e})") from None
+
+
+def distill(cfg: DistillConfig, out: str | Path | None = None, root: str | Path = "runs") -> dict[str, Any]:
+    """Run BC + DAgger as configured; returns a summary (paths, per-round metrics)."""
+    cfg.validate()
+    run = RunDir(cfg.name, out=out, root=root, config=cfg, seed=cfg.seed, device=cfg.device)
+    generator = seed_everything(cfg.seed)
+    eval_gen = torch.Generator().manual_seed(cfg.eval.seed)
+    logger = _make_logger(cfg, run)
+    t0 = time.perf_counter()
+
+    pre_loaded = dataset_samples(cfg) if cfg.dataset is not None else None  # fail fast on a wrong dataset
+    digest = expert_source_digest()  # now: the experts are imported (first build below) from these sources
+
+    # Held-out reference: the expert's closed-loop episodes, computed once.
+    reference: Reference | None = None
+    if cfg.eval.episodes > 0:
+        expert, opponent = build_strategies(cfg)
+        eval_params = _sample(cfg, cfg.eval.episodes, eval_gen)
+        reference = expert_reference(eval_params, cfg.player, expert, opponent, cfg.scenario.event_mode, cfg.progress)
+
+    # Round 0: behaviour cloning on expert-vs-opponent episodes.
+    data = Aggregate(cfg.val_fraction, generator)
+    if pre_loaded is None:
+        n_bc = cfg.bc_episodes
+        samples, outcomes = collect(cfg, n_bc, generator)
+    else:
+        samples, n_bc, outcomes = pre_loaded
+    data.add(samples, n_bc, 0)
+    train, val = data.split()
+    net = make_net(cfg, train["obs"])
+    epoch_rows: list[dict] = []
+    round_rows: list[dict] = []
+    ckpt_dir = run.path("checkpoints")
+    ckpt_dir.mkdir(exist_ok=True)
+    schedule = cfg.dagger.beta.build()
+    paths: dict[str, str] = {}
+    timings: list[float] = []  # wall clock goes to meta.json only, so metric files are reproducible
+    for r in range(cfg.dagger.rounds + 1):
+        beta = 1.0
+        if r > 0:
+            beta = schedule(r - 1)
+            learner = PolicyStrategy(copy.deepcopy(net).eval(), cfg.player)
+            samples, outcomes = collect(cfg, cfg.dagger.episodes, generator, learner, beta)
+            data.add(samples, cfg.dagger.episodes, r)
+            data.trim(cfg.dagger.max_samples, cfg.dagger.window_rounds, r)
+            train, val = data.split()
+        rows = fit(net, train, val, cfg, cfg.epochs if r == 0 else cfg.dagger.epochs, generator, r)
+        epoch_rows += rows
+        row: dict[str, Any] = {
+            "round": r, "beta": beta, "n_train": train.batch_size[0], "n_val": val.batch_size[0],
+            "episodes_total": data.episodes, "epochs_run": rows[-1]["epoch"],
+            "val_loss": rows[-1]["best_monitor_loss"],
+            "val_heading_err_deg": evaluate_split(net, val, LOSSES[cfg.loss])["heading_err_deg"],
+        }
+        row.update({f"rollout_{k}": v for k, v in outcomes.items()})
+        last = r == cfg.dagger.rounds
+        if reference is not None and (cfg.eval.every_round or r == 0 or last):
+            _, opponent = build_strategies(cfg)
+            learned = PolicyStrategy(copy.deepcopy(net).eval(), cfg.player)
+            row.update(
+                paired_evaluation(learned, reference, opponent, cfg.player, cfg.scenario.event_mode, progress=cfg.progress)
+            )
+        timings.append(round(time.perf_counter() - t0, 2))
+        round_rows.append(row)
+        if cfg.progress:
+            keys = ("beta", "n_train", "val_heading_err_deg", "outcome_agreement", "capture_time_rel_diff_median",
+                    "heading_error_deg_mean")
+            text = ", ".join(f"{k}={row[k]:.4g}" for k in keys if k in row)
+            print(f"[{cfg.name}] round {r} ({timings[-1]:.0f} s): {text}", file=sys.stderr, flush=True)
+        dataset = {
+            "source": cfg.dataset or "in-process rollouts (trainers/distill.py)", "bc_episodes": n_bc,
+            "dagger_episodes_per_round": cfg.dagger.episodes, "rounds_done": r, "samples_train": row["n_train"],
+            "samples_val": row["n_val"], "eval_episodes": cfg.eval.episodes, "eval_seed": cfg.eval.seed,
+            "expert": to_dict(cfg.expert), "opponent": to_dict(cfg.opponent), "experts_sha256": digest,
+        }
+        metrics = dict(row)
+        p = save_checkpoint(ckpt_dir / f"round_{r}.pt", net, cfg, dataset, metrics)
+        if r == 0:
+            paths["bc"] = str(save_checkpoint(ckpt_dir / "policy_bc.pt", net, cfg, dataset, metrics))
+        if last:
+            paths["final"] = str(save_checkpoint(ckpt_dir / "policy.pt", net, cfg, dataset, metrics))
+        paths[f"round_{r}"] = str(p)
+        if logger is not None:
+            for rr in rows:
+                step = len(epoch_rows) - len(rows) + rr["epoch"]
+                for k in ("train_eval_loss", "val_loss", "val_heading_err_deg", "lr"):
+                    logger.log_scalar(f"epoch/{k}", float(rr[k]), step=step)
+            for k, v in row.items():
+                if isinstance(v, (int, float)) and not isinstance(v, bool):
+                    logger.log_scalar(f"round/{k}", float(v), step=r)
+        run.write_metrics(epoch_rows, "metrics")
+        run.write_metrics(round_rows, "rounds")
+        if cfg.save_dataset:
+            save_samples(run.path("dataset.pt"), data.data, cfg)
+    if cfg.plots:
+        plot_curves(run, epoch_rows, round_rows)
+    run.finish(status="ok", wall_s_after_round=timings)
+    return {"run_dir": str(run.root), "checkpoints": paths, "rounds": round_rows, "epochs": epoch_rows}
+
+
+def evaluate_checkpoints(
+    cfg: DistillConfig, checkpoints: dict[str, str | Path], episodes: int | None = None, seed: int | None = None
+) -> dict[str, dict]:
+    """Paired closed-loop evaluation of several checkpoints on the same held-out scenarios."""
+    from learngame.policies.checkpoint import load_policy
+
+    gen = torch.Generator().manual_seed(cfg.eval.seed if seed is None else seed)
+    params = _sample(cfg, episodes or cfg.eval.episodes, gen)
+    expert, opponent = build_strategies(cfg)
+    reference = expert_reference(params, cfg.player, expert, opponent, cfg.scenario.event_mode)
+    results = {}
+    for name, path in checkpoints.items():
+        learned = load_policy(path, device=cfg.device, player=cfg.player)
+        _, opponent = build_strategies(cfg)
+        results[name] = paired_evaluation(learned, reference, opponent, cfg.player, cfg.scenario.event_mode)
+    return results
