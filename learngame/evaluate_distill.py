@@ -83,7 +83,7 @@ def closed_loop(
 
     Only the rows still running are handed to the strategies at each step: a finished game (say, a
     pursuer inside the obstacle) costs a planning expert nothing more. Strategies with warm starts see
-    their batch shrink when games end (the RHC experts then start that decision cold). ``record``
+    their batch shrink when games end; :meth:`Strategy.act_rows` keeps their per-row memory. ``record``
     (``"pursuer"``/``"evader"``) keeps that player's information sets and commands.
     """
     state = initial_state(params)
@@ -102,9 +102,9 @@ def closed_loop(
         idx = running.nonzero()[:, 0]
         sub_s, sub_p = state[idx], params[idx]
         p_info = pursuer_info(sub_s, sub_p)
-        u_run = pursuer.act(p_info)["action"]
+        u_run = pursuer.act_rows(p_info, idx)["action"]
         e_info = evader_info(sub_s, sub_p)
-        v_run = evader.act(e_info)["action"]
+        v_run = evader.act_rows(e_info, idx)["action"]
         if record is not None:
             infos.append(p_info if record == "pursuer" else e_info)
             actions.append(u_run if record == "pursuer" else v_run)

@@ -18,6 +18,29 @@ def max_steps(params: TensorDict) -> int:
     return int(math.ceil(float((params["t_max"] / params["dt"]).max()) - 1e-6))
 
 
+def act_running(strategy: Strategy, info: TensorDict, rows: torch.Tensor | None) -> TensorDict:
+    """Ask ``strategy`` for the running ``rows`` only (every row when ``None``).
+
+    Finished rows get a zero command and NaN look-aheads, so a finished game costs a planning expert
+    nothing while its warm starts for the other rows survive (:meth:`Strategy.act_rows`).
+    """
+    if rows is None:
+        return strategy.act_rows(info, None)
+    out = strategy.act_rows(info[rows], rows)
+    B = info.batch_size[0]
+
+    def scatter(val: torch.Tensor, key) -> torch.Tensor:
+        nan = val.is_floating_point() and key != "action"
+        blank = torch.full((B, *val.shape[1:]), torch.nan, dtype=val.dtype, device=val.device) if nan else (
+            torch.zeros((B, *val.shape[1:]), dtype=val.dtype, device=val.device))
+        return blank.index_copy(0, rows.to(val.device), val)
+
+    full = TensorDict({}, batch_size=info.batch_size, device=info.device)
+    for key in out.keys(include_nested=True, leaves_only=True):
+        full.set(key, scatter(out.get(key), key))
+    return full
+
+
 def simulate(
     params: TensorDict,
     pursuer: Strategy,
@@ -45,21 +68,20 @@ def simulate(
 
         it = tqdm(it, desc="simulate", unit="step")
     for _ in it:
-        p_out = pursuer.act(pursuer_info(state, params))
-        e_out = evader.act(evader_info(state, params))
-        running = (state["outcome"] == Outcome.running).unsqueeze(-1)
-        u = torch.where(running, p_out["action"], torch.zeros_like(p_out["action"]))
-        v = torch.where(running, e_out["action"], torch.zeros_like(e_out["action"]))
+        running = state["outcome"] == Outcome.running
+        rows = None if bool(running.all()) else running.nonzero()[:, 0]
+        p_out = act_running(pursuer, pursuer_info(state, params), rows)
+        e_out = act_running(evader, evader_info(state, params), rows)
         frame = state.clone(False)
         frame["x_w_nom"], _ = obstacles(state, params)
-        frame["u"], frame["v"] = u, v
+        frame["u"], frame["v"] = p_out["action"], e_out["action"]
         if record_lookahead:
             for src, key, name in ((p_out, "lookahead", "lookahead_p"), (e_out, "lookahead", "lookahead_e"),
                                    (p_out, "lookahead_opponent", "lookahead_pe")):
                 if key in src.keys():
                     frame[name] = src[key]
         frames.append(frame)
-        state = referee_step(state, params, u, v, mode)
+        state = referee_step(state, params, frame["u"], frame["v"], mode)
         if not bool((state["outcome"] == Outcome.running).any()):
             break
     last = state.clone(False)

@@ -118,9 +118,8 @@ def test_infeasible_decision_is_flagged():
 
 def test_plans_accepted_as_feasible_satisfy_the_strict_constraint():
     """The referee's collision test is strict (|x - x_w| < r_o): an accepted plan may not touch it."""
-    from learngame.game.dynamics import constraint_g, true_obstacle
-
     from learngame.experts.solver import SolverOptions
+    from learngame.game.dynamics import constraint_g, true_obstacle
 
     # An iteration cap leaves some solves unconverged, slightly outside the solver's internal tightening.
     info = random_info("E_o", 64, seed=9)

@@ -38,3 +38,24 @@ def test_sampled_scenarios_start_clear_and_games_end():
     assert bool((final["outcome"] != Outcome.running).all())
     # pure pursuit is faster than a fleeing evader: every game ends by capture or a collision
     assert bool((final["outcome"] != Outcome.timeout).all())
+
+
+class CountingPursuer(PurePursuit):
+    """Pure pursuit that counts, per episode row, how often it was asked to decide."""
+
+    def reset(self, info, mask=None):
+        self.calls = torch.zeros(info.batch_size[0], dtype=torch.long)
+
+    def act_rows(self, info, rows):
+        idx = torch.arange(self.calls.shape[0]) if rows is None else rows
+        assert info.batch_size[0] == idx.shape[0]
+        self.calls = self.calls.index_add(0, idx, torch.ones_like(idx))
+        return self.act(info)
+
+
+def test_finished_games_are_not_handed_to_the_strategies():
+    params = _params(5, 16)
+    pursuer = CountingPursuer()
+    final = simulate(params, pursuer, Flee())[:, -1]
+    assert int(final["step"].min()) < int(final["step"].max()), "games should end at different times"
+    assert torch.equal(pursuer.calls, final["step"])

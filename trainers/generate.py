@@ -52,7 +52,7 @@ from learngame.game.referee import STATE_KEYS, initial_state, obstacles, referee
 from learngame.info import EVADER_KEYS, PURSUER_KEYS, evader_info, pursuer_info
 from learngame.policies.features import FEATURE_NAMES, evader_features, pursuer_features
 from learngame.scenario import dtype_of, sample_params, scenario_params
-from learngame.simulate import max_steps
+from learngame.simulate import act_running, max_steps
 from learngame.strategies.registry import make_strategy
 
 FORMAT = "learngame-expert-dataset"
@@ -242,10 +242,10 @@ def rollout_chunk(
         if not bool(running.any()):
             break
         p_info, e_info = pursuer_info(state, params), evader_info(state, params)
-        p_out, e_out = pursuer.act(p_info), evader.act(e_info)
-        r = running.unsqueeze(-1)
-        u = torch.where(r, p_out["action"], torch.zeros_like(p_out["action"]))
-        v = torch.where(r, e_out["action"], torch.zeros_like(e_out["action"]))
+        rows = None if bool(running.all()) else running.nonzero()[:, 0]
+        # only the running games are handed to the (costly) strategies; finished rows get zero commands
+        p_out, e_out = act_running(pursuer, p_info, rows), act_running(evader, e_info, rows)
+        u, v = p_out["action"], e_out["action"]
         st = state.select(*STATE_KEYS).clone(False)
         st["x_w_nom"], _ = obstacles(state, params)
         frames.append(

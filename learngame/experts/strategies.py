@@ -135,19 +135,56 @@ class _RHCBase(Strategy):
         self._warm_p = torch.where(m, torch.nan, self._warm_p)
         self._warm_e = torch.where(m, torch.nan, self._warm_e)
 
-    def _warm(self, info: TensorDict) -> tuple[Tensor | None, Tensor | None]:
-        if not self.settings.warm_start or self._warm_p is None or self._warm_p.shape[0] != info.shape[0]:
+    def _warm(self, info: TensorDict, rows: Tensor | None) -> tuple[Tensor | None, Tensor | None]:
+        """Previous plans of these rows, shifted one step (NaN rows start cold: new episodes, t == 0)."""
+        if not self.settings.warm_start or self._warm_p is None:
             return None, None
-        fresh = (info["t"] == 0).unsqueeze(-1)
-        wp = torch.where(fresh, torch.nan, self._warm_p)
-        we = torch.where(fresh, torch.nan, self._warm_e)
-        return wp, we
+        if rows is None:
+            if self._warm_p.shape[0] != info.shape[0]:
+                return None, None
+            wp, we = self._warm_p, self._warm_e
+        else:
+            if int(rows.max()) >= self._warm_p.shape[0]:
+                return None, None
+            r = rows.to(self._warm_p.device)
+            wp, we = self._warm_p[r], self._warm_e[r]
+        fresh = (info["t"] == 0).unsqueeze(-1).to(wp.device)
+        return torch.where(fresh, torch.nan, wp), torch.where(fresh, torch.nan, we)
 
-    def _store(self, sol: GameSolution) -> None:
+    def _store(self, sol: GameSolution, rows: Tensor | None) -> None:
         def shift(th: Tensor) -> Tensor:
             return torch.cat([th[:, 1:], th[:, -1:]], 1)
 
-        self._warm_p, self._warm_e = shift(sol.theta_p), shift(sol.theta_e)
+        wp, we = shift(sol.theta_p), shift(sol.theta_e)
+        if rows is None:
+            self._warm_p, self._warm_e = wp, we
+            return
+        size = int(rows.max()) + 1
+        if self._warm_p is None or self._warm_p.shape[0] < size or self._warm_p.shape[1] != wp.shape[1]:
+            n = size if self._warm_p is None else max(size, self._warm_p.shape[0])
+            self._warm_p = torch.full((n, wp.shape[1]), torch.nan, dtype=wp.dtype, device=wp.device)
+            self._warm_e = torch.full((n, we.shape[1]), torch.nan, dtype=we.dtype, device=we.device)
+        r = rows.to(wp.device)
+        self._warm_p = self._warm_p.index_copy(0, r, wp)
+        self._warm_e = self._warm_e.index_copy(0, r, we)
+
+    def act(self, info: TensorDict) -> TensorDict:
+        return self.act_rows(info, None)
+
+    def act_rows(self, info: TensorDict, rows: Tensor | None) -> TensorDict:
+        self._check_info(info)
+        t0 = time.perf_counter()
+        x = self._prepare(info)
+        wp, we = self._warm(x, rows)
+        sol = self._solve(x, wp, we)
+        self._store(sol, rows)
+        return self._output(info, sol, self.player, time.perf_counter() - t0)
+
+    def _check_info(self, info: TensorDict) -> None:
+        """Hook: refuse information the player must not have."""
+
+    def _solve(self, x: TensorDict, wp: Tensor | None, we: Tensor | None) -> GameSolution:
+        raise NotImplementedError
 
     def _prepare(self, info: TensorDict) -> TensorDict:
         dev = torch.device(self.settings.device) if self.settings.device else info.device or info["x_p"].device
@@ -182,16 +219,13 @@ class RHCPursuer(_RHCBase):
 
     player = "pursuer"
 
-    def act(self, info: TensorDict) -> TensorDict:
+    def _check_info(self, info: TensorDict) -> None:
         extra = set(info.keys()) - set(PURSUER_KEYS)
         if extra:
             raise ValueError(f"RHCPursuer: information set holds keys outside I_P: {sorted(extra)}")
-        t0 = time.perf_counter()
-        x = self._prepare(info)
-        wp, we = self._warm(x)
-        sol = solve_game(x, self.opts, "pursuer", wp, we)
-        self._store(sol)
-        return self._output(info, sol, "pursuer", time.perf_counter() - t0)
+
+    def _solve(self, x: TensorDict, wp: Tensor | None, we: Tensor | None) -> GameSolution:
+        return solve_game(x, self.opts, "pursuer", wp, we)
 
 
 class RHCEvader(_RHCBase):
@@ -199,13 +233,8 @@ class RHCEvader(_RHCBase):
 
     player = "evader"
 
-    def act(self, info: TensorDict) -> TensorDict:
-        t0 = time.perf_counter()
-        x = self._prepare(info)
-        wp, we = self._warm(x)
-        sol = solve_game(x, self.opts, "evader", wp, we)
-        self._store(sol)
-        return self._output(info, sol, "evader", time.perf_counter() - t0)
+    def _solve(self, x: TensorDict, wp: Tensor | None, we: Tensor | None) -> GameSolution:
+        return solve_game(x, self.opts, "evader", wp, we)
 
 
 class DeceptiveEvader(_RHCBase):
@@ -217,14 +246,9 @@ class DeceptiveEvader(_RHCBase):
         super().__init__(settings, scenario)
         self.model = _resolve_model(settings.pursuer_model)
 
-    def act(self, info: TensorDict) -> TensorDict:
-        t0 = time.perf_counter()
-        x = self._prepare(info)
-        _, we = self._warm(x)
+    def _solve(self, x: TensorDict, wp: Tensor | None, we: Tensor | None) -> GameSolution:
         s: DeceptiveSettings = self.settings  # type: ignore[assignment]
-        sol = solve_deceptive(x, self.opts, s.alpha_o, s.alpha_d, we, self.model)
-        self._store(sol)
-        return self._output(info, sol, "evader", time.perf_counter() - t0)
+        return solve_deceptive(x, self.opts, s.alpha_o, s.alpha_d, we, self.model)
 
 
 def _check_player(player: str, expected: str, name: str) -> None:

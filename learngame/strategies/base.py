@@ -32,6 +32,15 @@ class Strategy(ABC):
     def act(self, info: TensorDict) -> TensorDict:
         """Return a TensorDict with ``"action" [B, 2]`` (a velocity of the player's speed)."""
 
+    def act_rows(self, info: TensorDict, rows: Tensor | None) -> TensorDict:
+        """Act for some rows of the episode batch: ``info`` holds rows ``rows`` (long ``[M]``) only.
+
+        Lets a rollout hand only the still-running games to a costly strategy. Memoryless strategies
+        need nothing more than :meth:`act`; strategies with per-row memory (warm starts) override this
+        to read and write that memory at ``rows``. ``rows=None`` means every row, in order.
+        """
+        return self.act(info)
+
     def __call__(self, info: TensorDict) -> Tensor:
         return self.act(info)["action"]
 
