@@ -38,15 +38,6 @@ CONFIGS = ROOT / "configs" / "distill"
 TINY = CONFIGS / "tiny.yaml"
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Tiny tensors: one intra-op thread is faster and keeps the shared cores free; restored afterwards."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _params(cfg, n: int, seed: int) -> TensorDict:
     return sample_params(cfg.distribution, cfg.scenario, n, torch.Generator().manual_seed(seed))
 

@@ -30,14 +30,6 @@ from learngame.strategies.registry import make_strategy
 D = torch.float64
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _threads():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)  # tiny tensors: threading only adds contention on a shared box
-    yield
-    torch.set_num_threads(n)
-
-
 def _autograd_derivs(fun, theta):
     th = theta.detach().requires_grad_(True)
     f = fun(th)

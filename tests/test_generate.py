@@ -27,15 +27,6 @@ CHEAP = [
 ]
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Tiny tensors: intra-op threads only add contention on a shared 2-core machine."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _cfg(out: Path, *extra: str):
     return load_generate_config(CONFIG, CHEAP + [f"out={out}", *extra])
 

@@ -36,15 +36,6 @@ from learngame.strategies.base import Flee, PurePursuit
 from learngame.strategies.registry import make_strategy
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Tiny tensors: intra-op threads only add contention on a shared 2-core machine."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _params(B: int = 16, seed: int = 0) -> TensorDict:
     return sample_params(DistributionConfig(), ScenarioConfig(), B, torch.Generator().manual_seed(seed))
 
