@@ -29,6 +29,7 @@ import torch
 from tensordict import TensorDict
 
 from learngame.config import ConfigError, GameConfig, load_game_config
+from learngame.game.dynamics import nominal_obstacle
 from learngame.game.events import Outcome
 from learngame.scenario import dtype_of, scenario_params
 from learngame.simulate import simulate, summarize
@@ -130,10 +131,13 @@ class Instrumented(Strategy):
         self.inner.reset(info, mask)
 
     def act(self, info: TensorDict) -> TensorDict:
+        return self.act_rows(info, None)
+
+    def act_rows(self, info: TensorDict, rows: torch.Tensor | None) -> TensorDict:
         if self._cuda:
             torch.cuda.synchronize()
         t0 = time.perf_counter()
-        out = self.inner.act(info)
+        out = self.inner.act_rows(info, rows)
         if self._cuda:
             torch.cuda.synchronize()
         self.wall.append(time.perf_counter() - t0)
@@ -347,11 +351,14 @@ class HorizonRelativeTime(Strategy):
         self.inner.reset(info, mask)
 
     def act(self, info: TensorDict) -> TensorDict:
+        return self.act_rows(info, None)
+
+    def act_rows(self, info: TensorDict, rows: torch.Tensor | None) -> TensorDict:
         t0 = 1e-9
         x = info.clone()
-        x["x_w0"] = info["x_w0"] + info["rho_bar"] * (info["t"] - t0).unsqueeze(-1)
+        x["x_w0"] = nominal_obstacle(info["x_w0"], info["rho_bar"], info["t"] - t0)
         x["t"] = torch.full_like(info["t"], t0)
-        return self.inner.act(x)
+        return self.inner.act_rows(x, rows)
 
 
 @dataclass(frozen=True)

@@ -232,11 +232,13 @@ def save_trajectory(path: str | Path, traj: Any, params: Any) -> Path:
     import torch
 
     path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
     torch.save(
         {"trajectory": {k: v.detach().cpu() for k, v in traj.items()},
          "params": {k: v.detach().cpu() for k, v in params.items()}},
-        path,
+        tmp,
     )
+    os.replace(tmp, path)  # atomic: a reader never sees a half-written file
     return path
 
 

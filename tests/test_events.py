@@ -106,3 +106,16 @@ def test_referee_clearance_is_the_exact_minimum_over_the_segment_in_continuous_m
     s_d = referee_step(initial_state(params), params, torch.tensor([[1.0, 0.0]], dtype=D),
                        torch.zeros(1, 2, dtype=D), "discrete")
     torch.testing.assert_close(s_d["clear_p"], torch.tensor([2**0.5 - 0.5], dtype=D))  # samples only
+
+
+def test_touching_the_obstacle_is_not_a_collision_but_touching_the_capture_disc_is_capture():
+    # starting exactly on the circle and moving away, and a tangent graze: g = 0 is feasible (g <= 0)
+    # (numbers exact in binary, so the tangent's discriminant is exactly 0)
+    d0 = torch.tensor([[0.75, 0.0], [-0.5, 0.75]], dtype=D)
+    dd = torch.tensor([[1.0, 0.0], [1.0, 0.0]], dtype=D)
+    assert bool(torch.isinf(first_crossing_time(d0, dd, 0.75, 1.0, strict=True)).all())
+    torch.testing.assert_close(first_crossing_time(d0, dd, 0.75, 1.0), torch.tensor([0.0, 0.5], dtype=D))
+    kw = _step_inputs(x_w=torch.tensor([[0.5, -0.75]], dtype=D), x_e=torch.tensor([[50.0, 0.0]], dtype=D),
+                      dt=torch.tensor([1.0], dtype=D))
+    out, _ = detect_events(**kw, mode="continuous")
+    assert out.item() == Outcome.running

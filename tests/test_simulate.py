@@ -32,8 +32,10 @@ def test_batch_equals_episodes_run_as_batches_of_one():
 
 def test_sampled_scenarios_start_clear_and_games_end():
     params = _params(4, 256)
-    clear = torch.linalg.vector_norm(params["x_p0"] - params["x_w0"], dim=-1) - params["r_o"]
-    assert bool((clear > 0).all())
+    for who in ("x_p0", "x_e0"):
+        clear = torch.linalg.vector_norm(params[who] - params["x_w0"], dim=-1) - params["r_o"]
+        assert bool((clear > 0).all()), who
+    assert bool((torch.linalg.vector_norm(params["x_p0"] - params["x_e0"], dim=-1) > params["eps"]).all())
     final = simulate(params, PurePursuit(), Flee())[:, -1]
     assert bool((final["outcome"] != Outcome.running).all())
     # pure pursuit is faster than a fleeing evader: every game ends by capture or a collision

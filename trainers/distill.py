@@ -273,13 +273,13 @@ def rollout_relabel(
         idx = running.nonzero()[:, 0]
         sub_state, sub_params = state[idx], params[idx]
         info = info_for(player, sub_state, sub_params)
-        a_exp = expert.act(info)["action"]
+        a_exp = expert.act_rows(info, idx)["action"]
         a = a_exp
         if learner is not None and beta < 1.0:
-            a_lrn = learner.act(info)["action"].to(a_exp.dtype)
+            a_lrn = learner.act_rows(info, idx)["action"].to(a_exp.dtype)
             use_exp = (draw[idx.to(draw.device)] < beta).to(a_exp.device).unsqueeze(-1)
             a = torch.where(use_exp, a_exp, a_lrn)
-        a_opp = opponent.act(info_for(other, sub_state, sub_params))["action"]
+        a_opp = opponent.act_rows(info_for(other, sub_state, sub_params), idx)["action"]
         out.append(
             TensorDict(
                 {"obs": features(info).float(), "target": unit(a_exp).float(), "row": idx, "step": sub_state["step"]},

@@ -100,10 +100,10 @@ def run(args: argparse.Namespace) -> int:
     if args.device is not None:
         overrides.append(f"device={json.dumps(args.device)}")
     cfg = load_game_config(args.config, overrides)
-    if args.pursuer is not None:
-        cfg.pursuer.strategy = args.pursuer
-    if args.evader is not None:
-        cfg.evader.strategy = args.evader
+    # A strategy named on the command line keeps the config's settings only if it is the same strategy.
+    for spec, player in ((args.pursuer, cfg.pursuer), (args.evader, cfg.evader)):
+        if spec is not None and spec != player.strategy:
+            player.strategy, player.settings = spec, {}
     try:
         device = torch.device(cfg.device)
         torch.empty(0, device=device)

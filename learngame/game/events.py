@@ -33,11 +33,15 @@ class Outcome(IntEnum):
 EVENTS = ("capture", "pursuer_collision", "evader_collision", "timeout")
 
 
-def first_crossing_time(d0: Tensor, dd: Tensor, radius: Tensor | float, horizon: Tensor | float) -> Tensor:
+def first_crossing_time(
+    d0: Tensor, dd: Tensor, radius: Tensor | float, horizon: Tensor | float, strict: bool = False
+) -> Tensor:
     """First ``tau`` in ``[0, horizon]`` with ``|d0 + tau * dd| <= radius``, else ``+inf``.
 
     ``d0, dd [..., 2]``: relative position at the step start and relative velocity times one
-    (``tau`` in seconds when ``dd`` is a velocity). Returns ``[...]``.
+    (``tau`` in seconds when ``dd`` is a velocity). Returns ``[...]``. With ``strict`` the set is the
+    open disc ``|.| < radius``: touching the circle (a tangent graze, or starting on it) is no hit,
+    which is how collisions are judged (``g <= 0`` is feasible).
     """
     radius = torch.as_tensor(radius, dtype=d0.dtype, device=d0.device)
     horizon = torch.as_tensor(horizon, dtype=d0.dtype, device=d0.device)
@@ -47,10 +51,12 @@ def first_crossing_time(d0: Tensor, dd: Tensor, radius: Tensor | float, horizon:
     disc = b * b - a * c
     safe_a = torch.where(a > 0, a, torch.ones_like(a))
     root = (-b - torch.sqrt(torch.clamp(disc, min=0.0))) / safe_a
-    hit_inside = (a > 0) & (disc >= 0) & (root >= 0) & (root <= horizon)
+    enters = disc > 0 if strict else disc >= 0
+    hit_inside = (a > 0) & enters & (root >= 0) & (root <= horizon)
     inf = torch.full_like(c, float("inf"))
     tau = torch.where(hit_inside, root, inf)
-    return torch.where(c <= 0, torch.zeros_like(c), tau)
+    inside = c < 0 if strict else c <= 0
+    return torch.where(inside, torch.zeros_like(c), tau)
 
 
 def detect_events(
@@ -92,8 +98,8 @@ def detect_events(
         times = t.unsqueeze(-1) + torch.stack(
             [
                 first_crossing_time(x_p - x_e, u - v, eps, dt),
-                first_crossing_time(x_p - x_w, u - rho, r_o, dt),
-                first_crossing_time(x_e - x_w, v - rho, r_o, dt),
+                first_crossing_time(x_p - x_w, u - rho, r_o, dt, strict=True),
+                first_crossing_time(x_e - x_w, v - rho, r_o, dt, strict=True),
             ],
             dim=-1,
         )
