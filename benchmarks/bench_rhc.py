@@ -27,7 +27,14 @@ import time
 import numpy as np
 import torch
 
-from learngame.experts.gauss_seidel import GSOptions, fan_starts, solve_deceptive, solve_game, zigzag_start
+from learngame.experts.gauss_seidel import (
+    GSOptions,
+    deceptive_starts,
+    fan_starts,
+    solve_deceptive,
+    solve_game,
+    zigzag_start,
+)
 from learngame.experts.slsqp import (
     GAMES,
     random_info,
@@ -38,6 +45,7 @@ from learngame.experts.slsqp import (
     slsqp_solve,
 )
 from learngame.experts.solver import solve_multistart
+from learngame.experts.strategies import DeceptiveSettings
 
 
 def _gap(ours: np.ndarray, ref: np.ndarray, minimise: bool) -> np.ndarray:
@@ -129,9 +137,9 @@ def bench_inner(M: int, N: int, seed: int, n_random: int) -> list[dict]:
         starts = fan_starts(base, 5, spread, N)
         if game.startswith("P"):
             starts = torch.cat([starts, zigzag_start(prob.x0, prob.target, prob.step, N)], 1)
-        if game == "E_d":
+        if game == "E_d":  # the production starts of the deceptive expert
             to_obs = torch.atan2(prob.w_end[:, 1] - prob.x0[:, 1], prob.w_end[:, 0] - prob.x0[:, 0])
-            starts = torch.cat([starts, fan_starts(to_obs, 3, math.pi / 4, N)], 1)
+            starts = deceptive_starts(base, to_obs, DeceptiveSettings().n_starts, N)
         t0 = time.perf_counter()
         res, feas = solve_multistart(prob, starts)
         t_torch = time.perf_counter() - t0
@@ -168,7 +176,8 @@ def main(argv: list[str] | None = None) -> int:
     meta = {"machine": platform.processor() or platform.machine(), "torch": torch.__version__,
             "threads": torch.get_num_threads(), "N": args.N, "cpu_count": __import__("os").cpu_count()}
     print(json.dumps({"meta": meta}), flush=True)
-    speed = bench_speed("P_r", sizes, n_slsqp, opts, args.seed) + bench_speed("E_d", sizes, n_slsqp, opts, args.seed)
+    opts_ed = GSOptions(N=args.N, n_starts=DeceptiveSettings().n_starts)  # the deceptive expert's defaults
+    speed = bench_speed("P_r", sizes, n_slsqp, opts, args.seed) + bench_speed("E_d", sizes, n_slsqp, opts_ed, args.seed)
     inner = bench_inner(n_inner, args.N, args.seed + 100, 3) if n_inner > 0 else []
     print("\n| game | B | torch dec/s | SLSQP dec/s | ratio | gap median | gap max | within 1e-3 | conv | feas |")
     print("|---|---|---|---|---|---|---|---|---|---|")

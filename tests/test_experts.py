@@ -10,6 +10,7 @@ import torch
 from learngame.config import ConfigError, ScenarioConfig
 from learngame.experts.gauss_seidel import (
     GSOptions,
+    deceptive_starts,
     evader_problem,
     fan_starts,
     plan_positions,
@@ -20,6 +21,7 @@ from learngame.experts.gauss_seidel import (
 )
 from learngame.experts.slsqp import GAMES, random_info, random_inner_problems, reference_starts, slsqp_solve
 from learngame.experts.solver import solve_multistart
+from learngame.experts.strategies import DeceptiveSettings
 from learngame.game.dynamics import heading_to_velocity, rollout_positions
 from learngame.game.sensitivity import rhc_risk
 from learngame.info import pursuer_info
@@ -69,9 +71,9 @@ def test_torch_solver_matches_slsqp(game):
     starts = fan_starts(base, 5, spread, N)
     if game.startswith("P"):
         starts = torch.cat([starts, zigzag_start(prob.x0, prob.target, prob.step, N)], 1)
-    if game == "E_d":
+    if game == "E_d":  # the production starts of the deceptive expert
         to_obs = torch.atan2(prob.w_end[:, 1] - prob.x0[:, 1], prob.w_end[:, 0] - prob.x0[:, 0])
-        starts = torch.cat([starts, fan_starts(to_obs, 3, math.pi / 4, N)], 1)
+        starts = deceptive_starts(base, to_obs, DeceptiveSettings().n_starts, N)
     res, feas = solve_multistart(prob, starts)
     ours = prob.objective(res.theta)
     ref = slsqp_solve(prob, reference_starts(base, N, 3, spread, 2, seed=3), maxiter=100)

@@ -333,6 +333,14 @@ def _finish(info, opts, deciding, th_p, th_e, converged, sweeps, feas_p, feas_e,
     return GameSolution(th_p, th_e, converged, sweeps, viol, feasible, seg, objective, X_p, X_e)
 
 
+def deceptive_starts(flee: Tensor, to_obstacle: Tensor, n_starts: int, N: int) -> Tensor:
+    """E_d's cold starts ``[B, K, N]``: a fan of ``n_starts`` constant headings around fleeing along the line
+    of sight, plus ``max(3, (n_starts + 1) // 2)`` around heading for the TRUE obstacle (where deception
+    leads her)."""
+    return torch.cat([fan_starts(flee, n_starts, 2 * math.pi / 3, N),
+                      fan_starts(to_obstacle, max(3, (n_starts + 1) // 2), math.pi / 4, N)], 1)
+
+
 def solve_deceptive(
     info: TensorDict, opts: GSOptions, alpha_o: float, alpha_d: float, warm_e: Tensor | None = None,
     model: PursuerModel = pure_pursuit_rollout,
@@ -344,8 +352,7 @@ def solve_deceptive(
     ad = torch.full((B,), float(alpha_d), dtype=dt_, device=dev)
     prob = deceptive_problem(info, opts, ao, ad, model)
     flee = _heading(info["x_p"], info["x_e"])
-    to_obs = _heading(info["x_e"], prob.w_end)
-    starts = torch.cat([fan_starts(flee, opts.n_starts, 2 * math.pi / 3, N), fan_starts(to_obs, 3, math.pi / 4, N)], 1)
+    starts = deceptive_starts(flee, _heading(info["x_e"], prob.w_end), opts.n_starts, N)
     if warm_e is not None:
         ok = ~torch.isnan(warm_e).any(-1)
         w = torch.where(ok.unsqueeze(-1), warm_e, flee.unsqueeze(-1).expand(B, N))

@@ -85,6 +85,10 @@ class RHCSettings:
 class DeceptiveSettings(RHCSettings):
     """Settings of the deceptive evader E_d (paper: pure deception, alpha_o = 0, alpha_d = 1)."""
 
+    n_starts: int = 9
+    """Constant-heading starts around fleeing (plus half as many towards the obstacle): E_d's single
+    optimisation is cheap but has more local optima than the Gauss-Seidel games."""
+
     alpha_o: float = 0.0
     """Weight of the original payoff J."""
     alpha_d: float = 1.0
