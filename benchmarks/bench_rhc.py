@@ -29,11 +29,9 @@ import torch
 
 from learngame.experts.gauss_seidel import (
     GSOptions,
-    deceptive_starts,
-    fan_starts,
+    inner_problem_starts,
     solve_deceptive,
     solve_game,
-    zigzag_start,
 )
 from learngame.experts.slsqp import (
     GAMES,
@@ -45,7 +43,7 @@ from learngame.experts.slsqp import (
     slsqp_solve,
 )
 from learngame.experts.solver import solve_multistart
-from learngame.experts.strategies import DeceptiveSettings
+from learngame.experts.strategies import DeceptiveSettings, RHCSettings
 
 
 def _gap(ours: np.ndarray, ref: np.ndarray, minimise: bool) -> np.ndarray:
@@ -134,12 +132,8 @@ def bench_inner(M: int, N: int, seed: int, n_random: int) -> list[dict]:
     for game in GAMES:
         prob, base = random_inner_problems(game, M, N=N, seed=seed)
         spread = math.pi / 2 if game.startswith("P") else 2 * math.pi / 3
-        starts = fan_starts(base, 5, spread, N)
-        if game.startswith("P"):
-            starts = torch.cat([starts, zigzag_start(prob.x0, prob.target, prob.step, N)], 1)
-        if game == "E_d":  # the production starts of the deceptive expert
-            to_obs = torch.atan2(prob.w_end[:, 1] - prob.x0[:, 1], prob.w_end[:, 0] - prob.x0[:, 0])
-            starts = deceptive_starts(base, to_obs, DeceptiveSettings().n_starts, N)
+        # the experts' own cold starts (their default counts)
+        starts = inner_problem_starts(prob, base, (DeceptiveSettings() if game == "E_d" else RHCSettings()).n_starts)
         t0 = time.perf_counter()
         res, feas = solve_multistart(prob, starts)
         t_torch = time.perf_counter() - t0

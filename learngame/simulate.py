@@ -98,16 +98,14 @@ def simulate(
 def summarize(traj: TensorDict) -> list[dict]:
     """Per-episode outcome rows: outcome name, end time, min true clearances, steps."""
     final = traj[:, -1]
-    rows = []
-    for b in range(final.batch_size[0]):
-        code = int(final["outcome"][b])
-        rows.append(
-            {
-                "outcome": EVENTS[code - 1] if code > 0 else "running",
-                "t_end": float(final["t"][b]),
-                "min_clearance_pursuer": float(final["clear_p"][b]),
-                "min_clearance_evader": float(final["clear_e"][b]),
-                "steps": int(final["step"][b]),
-            }
-        )
-    return rows
+    cols = {k: final[k].tolist() for k in ("outcome", "t", "clear_p", "clear_e", "step")}  # one transfer per key
+    return [
+        {
+            "outcome": EVENTS[code - 1] if code > 0 else "running",
+            "t_end": float(t),
+            "min_clearance_pursuer": float(cp),
+            "min_clearance_evader": float(ce),
+            "steps": int(n),
+        }
+        for code, t, cp, ce, n in zip(cols["outcome"], cols["t"], cols["clear_p"], cols["clear_e"], cols["step"])
+    ]

@@ -404,3 +404,13 @@ def test_refit_from_saved_run_dataset(tiny_runs, tmp_path):
                                             f"dataset={saved}"])
     with pytest.raises(ConfigError, match="^dataset"):
         distill(cfg, out=tmp_path / "wrong")
+
+
+def test_truncated_saved_dataset_is_a_one_line_config_error(tiny_runs, tmp_path):
+    saved = Path(tiny_runs["a"]["run_dir"]) / "dataset.pt"
+    broken = tmp_path / "dataset.pt"
+    broken.write_bytes(saved.read_bytes()[: saved.stat().st_size // 2])
+    cfg = load_distill_config(TINY, FAST + ["dagger.rounds=0", "eval.episodes=0", f"dataset={broken}"])
+    with pytest.raises(ConfigError, match="^dataset: cannot read") as err:
+        distill(cfg, out=tmp_path / "run")
+    assert "\n" not in str(err.value)

@@ -10,18 +10,16 @@ import torch
 from learngame.config import ConfigError, ScenarioConfig
 from learngame.experts.gauss_seidel import (
     GSOptions,
-    deceptive_starts,
     evader_problem,
-    fan_starts,
+    inner_problem_starts,
     plan_positions,
     pursuer_problem,
     solve_deceptive,
     solve_game,
-    zigzag_start,
 )
 from learngame.experts.slsqp import GAMES, random_info, random_inner_problems, reference_starts, slsqp_solve
 from learngame.experts.solver import solve_multistart
-from learngame.experts.strategies import DeceptiveSettings
+from learngame.experts.strategies import DeceptiveSettings, RHCSettings
 from learngame.game.dynamics import heading_to_velocity, rollout_positions
 from learngame.game.sensitivity import rhc_risk
 from learngame.info import pursuer_info
@@ -68,12 +66,8 @@ def test_torch_solver_matches_slsqp(game):
     M, N = 8, 6
     prob, base = random_inner_problems(game, M, N=N, seed=11)
     spread = math.pi / 2 if game.startswith("P") else 2 * math.pi / 3
-    starts = fan_starts(base, 5, spread, N)
-    if game.startswith("P"):
-        starts = torch.cat([starts, zigzag_start(prob.x0, prob.target, prob.step, N)], 1)
-    if game == "E_d":  # the production starts of the deceptive expert
-        to_obs = torch.atan2(prob.w_end[:, 1] - prob.x0[:, 1], prob.w_end[:, 0] - prob.x0[:, 0])
-        starts = deceptive_starts(base, to_obs, DeceptiveSettings().n_starts, N)
+    # the experts' own cold starts (their default counts)
+    starts = inner_problem_starts(prob, base, (DeceptiveSettings() if game == "E_d" else RHCSettings()).n_starts)
     res, feas = solve_multistart(prob, starts)
     ours = prob.objective(res.theta)
     ref = slsqp_solve(prob, reference_starts(base, N, 3, spread, 2, seed=3), maxiter=100)

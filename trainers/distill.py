@@ -493,7 +493,10 @@ def save_samples(path: Path, data: TensorDict, cfg: DistillConfig) -> Path:
 
 
 def _saved_samples(cfg: DistillConfig, path: Path) -> tuple[TensorDict, int, dict[str, int]]:
-    blob = torch.load(path, map_location=cfg.device, weights_only=True)
+    try:
+        blob = torch.load(path, map_location=cfg.device, weights_only=True)
+    except Exception as e:  # truncated, corrupt or pickled: one clear line, never a partial load
+        raise ConfigError(f"dataset: cannot read {path} ({e.__class__.__name__}: {str(e).splitlines()[0][:120]})") from None
     meta = blob.get("meta", {}) if isinstance(blob, dict) else {}
     if meta.get("format") != "learngame-distill-samples":
         raise ConfigError(f"dataset: {path} is neither a generated dataset folder nor a distill dataset.pt")

@@ -341,6 +341,21 @@ def deceptive_starts(flee: Tensor, to_obstacle: Tensor, n_starts: int, N: int) -
                       fan_starts(to_obstacle, max(3, (n_starts + 1) // 2), math.pi / 4, N)], 1)
 
 
+def inner_problem_starts(prob: HorizonProblem, base: Tensor, n_starts: int = 5) -> Tensor:
+    """Cold starts of one single optimisation ``prob`` built as the experts build them: a fan around
+    ``base`` (plus the zig-zag start for the pursuer and evader kinds, the obstacle fan for E_d). Used by
+    the SLSQP comparisons so that they exercise the production starts."""
+    N = prob.N
+    if prob.kind == "deceptive":
+        to_obs = torch.atan2(prob.w_end[:, 1] - prob.x0[:, 1], prob.w_end[:, 0] - prob.x0[:, 0])
+        return deceptive_starts(base, to_obs, n_starts, N)
+    spread = math.pi / 2 if prob.kind == "pursuer" else 2 * math.pi / 3
+    starts = fan_starts(base, n_starts, spread, N)
+    if prob.kind == "pursuer":
+        starts = torch.cat([starts, zigzag_start(prob.x0, prob.target, prob.step, N)], 1)
+    return starts
+
+
 def solve_deceptive(
     info: TensorDict, opts: GSOptions, alpha_o: float, alpha_d: float, warm_e: Tensor | None = None,
     model: PursuerModel = pure_pursuit_rollout,
