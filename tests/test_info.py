@@ -51,3 +51,22 @@ def test_pursuer_inputs_do_not_change_when_only_the_true_rho_changes():
         for k in PURSUER_KEYS:
             assert torch.equal(a[k], b[k]), k
     assert not all(torch.equal(a["rho"], b["rho"]) for a, b in zip(e1, e2))
+
+
+def test_rhc_pursuer_plans_do_not_change_when_only_the_true_rho_changes():
+    """The same check with the P_r expert (N = 3): his inputs AND his commands are bit-identical."""
+    from learngame.strategies import make_strategy
+
+    base = dict(x_p0=(0.0, 0.0), x_e0=(3.0, 0.0), x_w0=(0.0, 8.0), rho_bar=[0.0, 0.25], t_max=1.0, Q=1.0)
+    runs = []
+    for rho in ([0.0, 0.25], [0.3, 0.1]):
+        cfg = ScenarioConfig(**base, rho=rho)
+        pursuer = Recorder(make_strategy("pursuer", "rhc", {"N": 3, "n_starts": 2}, cfg))
+        traj = simulate(scenario_params(cfg, 1), pursuer, Flee())
+        runs.append((pursuer.seen, traj["u"]))
+    (p1, u1), (p2, u2) = runs
+    assert len(p1) == len(p2) == 10
+    for a, b in zip(p1, p2):
+        for k in PURSUER_KEYS:
+            assert torch.equal(a[k], b[k]), k
+    assert torch.equal(u1, u2)
