@@ -70,59 +70,35 @@ def _fixed_actions(env: PursuitEvasionEnv, seed: int) -> tuple[torch.Tensor, tor
     return a_p, a_e
 
 
-def bench_private_step(B: int, iters: int, device: torch.device, seed: int = 0) -> dict:
+def _bench_stepping(impl: str, advance, B: int, iters: int, device: torch.device, seed: int = 0) -> dict:
+    """Time ``iters`` calls of ``advance(env, td) -> td`` with fixed actions (3 warm-up calls first)."""
     env = PursuitEvasionEnv(batch_size=B, seed=seed, device=device)
     a_p, a_e = _fixed_actions(env, seed)
     td = env.reset()
     with torch.no_grad():
-        for warm in (True, False):
-            n = 3 if warm else iters
+        for n in (3, iters):
             _sync(device)
             t0 = time.perf_counter()
             for _ in range(n):
                 td.set(("pursuer", "action"), a_p)
                 td.set(("evader", "action"), a_e)
-                td = env._step(td)
+                td = advance(env, td)
             _sync(device)
             dt = time.perf_counter() - t0
-    return {"impl": "torchrl._step", "B": B, "iters": iters, "seconds": dt, "steps_per_s": B * iters / dt}
+    return {"impl": impl, "B": B, "iters": iters, "seconds": dt, "steps_per_s": B * iters / dt}
+
+
+def bench_private_step(B: int, iters: int, device: torch.device, seed: int = 0) -> dict:
+    return _bench_stepping("torchrl._step", lambda env, td: env._step(td), B, iters, device, seed)
 
 
 def bench_step_and_maybe_reset(B: int, iters: int, device: torch.device, seed: int = 0) -> dict:
-    env = PursuitEvasionEnv(batch_size=B, seed=seed, device=device)
-    a_p, a_e = _fixed_actions(env, seed)
-    td = env.reset()
-    with torch.no_grad():
-        for warm in (True, False):
-            n = 3 if warm else iters
-            _sync(device)
-            t0 = time.perf_counter()
-            for _ in range(n):
-                td.set(("pursuer", "action"), a_p)
-                td.set(("evader", "action"), a_e)
-                _, td = env.step_and_maybe_reset(td)
-            _sync(device)
-            dt = time.perf_counter() - t0
-    return {"impl": "torchrl.step_and_maybe_reset", "B": B, "iters": iters, "seconds": dt,
-            "steps_per_s": B * iters / dt}
+    return _bench_stepping("torchrl.step_and_maybe_reset", lambda env, td: env.step_and_maybe_reset(td)[1],
+                           B, iters, device, seed)
 
 
 def bench_step(B: int, iters: int, device: torch.device, seed: int = 0) -> dict:
-    env = PursuitEvasionEnv(batch_size=B, seed=seed, device=device)
-    a_p, a_e = _fixed_actions(env, seed)
-    td = env.reset()
-    with torch.no_grad():
-        for warm in (True, False):
-            n = 3 if warm else iters
-            _sync(device)
-            t0 = time.perf_counter()
-            for _ in range(n):
-                td.set(("pursuer", "action"), a_p)
-                td.set(("evader", "action"), a_e)
-                td = step_mdp(env.step(td))
-            _sync(device)
-            dt = time.perf_counter() - t0
-    return {"impl": "torchrl.step+step_mdp", "B": B, "iters": iters, "seconds": dt, "steps_per_s": B * iters / dt}
+    return _bench_stepping("torchrl.step+step_mdp", lambda env, td: step_mdp(env.step(td)), B, iters, device, seed)
 
 
 def bench_rollout(B: int, iters: int, device: torch.device, seed: int = 0) -> dict:
