@@ -11,6 +11,13 @@ metrics of the distillation issue are computed from these pairs:
   medians instead, reported alongside);
 - ``heading_error_deg_mean``: mean angle between the learned and the expert heading on the states the
   EXPERT visited (every running step of the expert episodes); target < 5 degrees.
+
+Diagnostics of the expert's own labels: ``expert_turn_deg_mean`` is the mean angle between the expert's
+consecutive commands in an episode and ``expert_chatter_frac`` the fraction of visited states where the
+expert turned by more than :data:`CHATTER_DEG` towards the previous or the next command. With fixed
+speeds (``|u| = u_c``) the RHC experts "slow down" (hover at the obstacle boundary, stall behind it) by
+alternating headings from step to step, which no smooth feedback law reproduces; the heading error is
+therefore also reported on the remaining states (``heading_error_deg_mean_smooth``).
 """
 
 from __future__ import annotations
@@ -27,6 +34,10 @@ from learngame.game.referee import initial_state, referee_step
 from learngame.info import evader_info, info_for, pursuer_info
 from learngame.simulate import max_steps
 from learngame.strategies.base import Strategy
+
+CHATTER_DEG = 30.0
+"""A decision counts as chattering when the expert's heading differs by more than this (degrees) from its
+previous or next command in the same episode (a steady turn at u_c = 1, dt = 0.1 changes it by a few)."""
 
 TARGETS = {"outcome_agreement": 0.9, "capture_time_rel_diff_median": 0.1, "heading_error_deg_mean": 5.0}
 """Acceptance thresholds (>=, <=, <) of the distillation issue."""
@@ -136,6 +147,18 @@ class Reference:
     """Expert-visited information sets of the evaluated player ``[M]``."""
     action: Tensor
     """Expert commands at those states ``[M, 2]``."""
+    row: Tensor | None = None
+    """Episode row of each state ``[M]`` (episode-major, steps in order)."""
+
+
+def expert_turns(action: Tensor, row: Tensor) -> tuple[Tensor, Tensor]:
+    """``(turn_prev [M], turn_next [M])``: angle (deg) between each command and the previous / next one of
+    the same episode (0 at an episode's first / last decision); ``action`` is episode-major."""
+    turn = heading_error_deg(action[1:], action[:-1])
+    same = row[1:] == row[:-1]
+    turn = torch.where(same, turn, torch.zeros_like(turn))
+    z = turn.new_zeros(1)
+    return torch.cat([z, turn]), torch.cat([turn, z])
 
 
 def _pair(player: str, own: Strategy, opponent: Strategy) -> tuple[Strategy, Strategy]:
@@ -150,7 +173,7 @@ def expert_reference(
 ) -> Reference:
     """Play the expert against the opponent on every scenario of ``params`` (one batched closed loop)."""
     ep = closed_loop(params, *_pair(player, expert, opponent), mode=mode, record=player, progress=progress)
-    return Reference(params=params, outcome=ep.outcome, t_end=ep.t_end, info=ep.info, action=ep.action)
+    return Reference(params=params, outcome=ep.outcome, t_end=ep.t_end, info=ep.info, action=ep.action, row=ep.row)
 
 
 def _median(x: Tensor) -> float:
@@ -207,6 +230,14 @@ def paired_evaluation(
         "heading_error_deg_median": _median(err),
         "heading_error_deg_p90": float(err.quantile(0.9)) if err.numel() else float("nan"),
     }
+    if reference.row is not None and err.numel():
+        prev, nxt = expert_turns(reference.action, reference.row)
+        chatter = torch.maximum(prev, nxt) > CHATTER_DEG
+        smooth = err[~chatter.to(err.device)]
+        metrics["expert_turn_deg_mean"] = float(prev.mean())
+        metrics["expert_chatter_frac"] = float(chatter.double().mean())
+        metrics["heading_error_deg_mean_smooth"] = float(smooth.mean()) if smooth.numel() else float("nan")
+        metrics["heading_error_deg_median_smooth"] = _median(smooth)
     for name, count in outcome_counts(out_e).items():
         metrics[f"expert_{name}"] = count
     for name, count in outcome_counts(out_l).items():
@@ -235,6 +266,8 @@ COLUMNS = (
     ("capture_time_median_rel_diff", "rel. diff of median capture times", "{:.3f}"),
     ("heading_error_deg_mean", "mean heading error (deg)", "{:.2f}"),
     ("heading_error_deg_p90", "p90 heading error (deg)", "{:.2f}"),
+    ("heading_error_deg_mean_smooth", "mean heading error, non-chattering expert states (deg)", "{:.2f}"),
+    ("expert_chatter_frac", "expert chattering states (fraction)", "{:.3f}"),
     ("capture_pairs", "pairs both captured", "{}"),
     ("accept_all", "all targets met", "{}"),
 )

@@ -313,7 +313,8 @@ def test_shipped_configs_load(path):
 @pytest.mark.parametrize(
     "override, key",
     [("player=referee", "player"), ("dagger.beta.decay=2", "dagger.beta.decay"), ("loss=l2", "loss"),
-     ("val_fraction=0", "val_fraction"), ("dagger.max_samples=0", "dagger.max_samples"), ("bogus=1", "bogus")],
+     ("val_fraction=0", "val_fraction"), ("dagger.max_samples=0", "dagger.max_samples"), ("bogus=1", "bogus"),
+     ("augment_mirror=true", "augment_mirror"), ("policy.features=polar", "policy.features")],
 )
 def test_config_errors_name_the_key(override, key):
     with pytest.raises(ConfigError, match=f"^{key}"):
@@ -414,3 +415,45 @@ def test_truncated_saved_dataset_is_a_one_line_config_error(tiny_runs, tmp_path)
     with pytest.raises(ConfigError, match="^dataset: cannot read") as err:
         distill(cfg, out=tmp_path / "run")
     assert "\n" not in str(err.value)
+
+
+def test_expert_turns_and_chatter_metrics():
+    from learngame.evaluate_distill import CHATTER_DEG, expert_turns
+
+    ang = torch.tensor([0.0, 10.0, 20.0, 120.0, 20.0, 0.0, 90.0])
+    a = torch.stack([torch.cos(torch.deg2rad(ang)), torch.sin(torch.deg2rad(ang))], -1)
+    row = torch.tensor([0, 0, 0, 0, 0, 1, 1])
+    prev, nxt = expert_turns(a, row)
+    torch.testing.assert_close(prev, torch.tensor([0.0, 10, 10, 100, 100, 0, 90]), atol=1e-4, rtol=0)
+    torch.testing.assert_close(nxt, torch.tensor([10.0, 10, 100, 100, 0, 90, 0]), atol=1e-4, rtol=0)
+    chatter = torch.maximum(prev, nxt) > CHATTER_DEG
+    assert chatter.tolist() == [False, False, True, True, True, True, True]
+
+
+def test_paired_evaluation_reports_expert_chatter():
+    cfg = load_distill_config(TINY)
+    ref = expert_reference(_params(cfg, 8, 6), "pursuer", PurePursuit(), Flee())
+    m = paired_evaluation(PurePursuit(), ref, Flee(), "pursuer")
+    # pure pursuit against a fleeing evader turns smoothly: nothing chatters, all states are "smooth"
+    assert m["expert_chatter_frac"] == 0.0 and m["heading_error_deg_mean_smooth"] == pytest.approx(0.0, abs=1e-4)
+    bad = paired_evaluation(Reversed(), ref, Flee(), "pursuer")
+    assert bad["heading_error_deg_mean_smooth"] == pytest.approx(180.0, abs=1e-3)
+
+
+def test_los_policy_distills_from_a_generated_dataset(tmp_path):
+    """policy.features=los: features and targets are recomputed from the stored information sets."""
+    from learngame.config import GameConfig, PlayerSpec
+    from trainers.generate import GenerateConfig, generate
+
+    cfg = load_distill_config(TINY, FAST + ["dagger.rounds=1", "dagger.episodes=4", "eval.episodes=4",
+                                            "policy.features=los", "augment_mirror=true", "epochs=40", "patience=40"])
+    game = GameConfig(scenario=cfg.scenario, pursuer=PlayerSpec("pure_pursuit"), evader=PlayerSpec("flee"),
+                      distribution=cfg.distribution, seed=3)
+    root = generate(GenerateConfig(game=game, episodes=10, batch_size=5, out=str(tmp_path / "data"), progress=False))
+    cfg.dataset = str(root)
+    summary = distill(cfg, out=tmp_path / "run")
+    # pure pursuit is the +x axis of the los frame: the los policy learns it almost exactly
+    assert summary["rounds"][-1]["val_heading_err_deg"] < 5.0
+    assert summary["rounds"][-1]["heading_error_deg_mean"] < 5.0
+    loaded = load_policy(summary["checkpoints"]["final"])
+    assert loaded.net.cfg.features == "los"

@@ -192,3 +192,15 @@ def test_rollout_chunk_stores_expert_extras(tmp_path):
     assert set(bare["pursuer"].keys()) == {"obs", "info", "action", "heading"}
     assert torch.equal(bare["pursuer", "action"], steps["pursuer", "action"])
     assert episodes.batch_size[0] == 3 and int(episodes["steps"].sum()) == steps.batch_size[0]
+
+
+def test_shards_fill_one_dataset_equal_to_a_single_process_run(tmp_path):
+    full = load_dataset(generate(_cfg(tmp_path / "full")))
+    shared = _cfg(tmp_path / "shared")
+    generate(shared, shard=(1, 2))  # writes the manifest and chunk 1
+    assert gen_mod.completed_chunks(shared.out) == [1]
+    generate(shared, resume=True, shard=(0, 2))
+    assert gen_mod.completed_chunks(shared.out) == [0, 1, 2]
+    _assert_same(load_dataset(shared.out, require_complete=True), full)
+    with pytest.raises(ValueError, match="shard"):
+        generate(shared, resume=True, shard=(2, 2))

@@ -342,3 +342,122 @@ def test_loading_uses_weights_only(tmp_path):
                 "state_dict": net.state_dict(), "extra": _Evil()}, path)
     msg = _expect_error(path, "pickled Python objects, refused by weights_only loading")
     assert "print" in msg
+
+
+# ------------------------------------------------------------------------------------------------
+# Line-of-sight (rotation-equivariant) features
+# ------------------------------------------------------------------------------------------------
+
+
+def _rotate_scene(params: TensorDict, state: TensorDict, phi: float) -> tuple[TensorDict, TensorDict]:
+    """The same game seen in axes rotated by ``phi``: every vector rotated, the Cartesian Q as R Q R^T."""
+    c, s = math.cos(phi), math.sin(phi)
+    R = torch.tensor([[c, -s], [s, c]], dtype=torch.float64)
+    p, st = params.clone(), state.clone()
+    for k in ("x_p0", "x_e0", "x_w0", "rho", "rho_bar"):
+        p[k] = p[k] @ R.T
+    for k in ("x_p", "x_e"):
+        st[k] = st[k] @ R.T
+    cart = ~p["polar"].bool()
+    p["Q"] = torch.where(cart[:, None, None], R @ p["Q"] @ R.T, p["Q"])
+    return p, st
+
+
+def _full_q(params: TensorDict) -> TensorDict:
+    """Non-diagonal Q on every row, so that the Cartesian rotation R Q R^T matters."""
+    p = params.clone()
+    p["Q"] = torch.tensor([[0.9, 0.3], [0.3, 0.4]], dtype=torch.float64).expand(p.batch_size[0], 2, 2).clone()
+    p["polar"] = torch.arange(p.batch_size[0]) % 2 == 0
+    return p
+
+
+@pytest.mark.parametrize("player", ["pursuer", "evader"])
+def test_los_features_are_rotation_invariant_and_the_policy_equivariant(player):
+    from learngame.policies.features import features_for
+
+    params = _full_q(_params(24, 5))
+    state = _state(params)
+    info_of = pursuer_info if player == "pursuer" else evader_info
+    torch.manual_seed(0)
+    net = HeadingPolicy(feature_dim(player, "los"), PolicyConfig((16,), "tanh", "los")).double()
+    pol = PolicyStrategy(net, player)
+    f0 = features_for(player, info_of(state, params), "los")
+    a0 = pol(info_of(state, params))
+    for phi in (0.7, -2.4):
+        p, st = _rotate_scene(params, state, phi)
+        torch.testing.assert_close(features_for(player, info_of(st, p), "los"), f0, atol=1e-10, rtol=1e-10)
+        c, s = math.cos(phi), math.sin(phi)
+        R = torch.tensor([[c, -s], [s, c]], dtype=torch.float64)
+        torch.testing.assert_close(pol(info_of(st, p)), a0 @ R.T, atol=1e-10, rtol=1e-10)
+        # the world features do change under the rotation (the invariance check above can fail)
+        assert not torch.allclose(features_for(player, info_of(st, p)), features_for(player, info_of(state, params)))
+
+
+def test_frame_round_trip_and_los_risk_rate_matches_world():
+    from learngame.policies.features import from_frame, pursuer_features_los, to_frame
+
+    g = torch.Generator().manual_seed(0)
+    v = torch.randn(50, 2, dtype=torch.float64, generator=g)
+    e = torch.nn.functional.normalize(torch.randn(50, 2, dtype=torch.float64, generator=g), dim=-1)
+    torch.testing.assert_close(from_frame(to_frame(v, e), e), v)
+    torch.testing.assert_close(to_frame(e, e), torch.tensor([[1.0, 0.0]], dtype=torch.float64).expand(50, 2))
+    params = _full_q(_params(16, 2))
+    info = pursuer_info(_state(params), params)
+    los, world = pursuer_features_los(info), pursuer_features(info)
+    n_los, n_w = feature_names("pursuer", "los"), feature_names("pursuer")
+    # the risk rate S^T Q S is frame independent; the los columns reproduce it from the rotated S and Q
+    S = los[:, [n_los.index("S_gamma_los_1"), n_los.index("S_gamma_los_2")]]
+    q11, q12, q22 = (los[:, n_los.index(k)] for k in ("Q_los_11", "Q_los_12", "Q_los_22"))
+    rate = q11 * S[:, 0] ** 2 + 2 * q12 * S[:, 0] * S[:, 1] + q22 * S[:, 1] ** 2
+    torch.testing.assert_close(rate, world[:, n_w.index("risk_rate")])
+    torch.testing.assert_close(los[:, n_los.index("dist_e")], world[:, n_w.index("dist_e")])
+
+
+def test_los_checkpoint_round_trip_and_kind_mismatch(tmp_path):
+    torch.manual_seed(3)
+    net = HeadingPolicy(feature_dim("pursuer", "los"), PolicyConfig((8,), "silu", "los"))
+    path = save_policy(tmp_path / "los.pt", net, player="pursuer")
+    loaded = load_policy(path)
+    assert loaded.net.cfg.features == "los" and read_header(path)["architecture"]["features"] == "los"
+    params = _params(9, 4)
+    info = pursuer_info(_state(params), params)
+    assert torch.equal(loaded(info), PolicyStrategy(net, "pursuer")(info))
+    # a header that claims world features for this state dict is refused with one line
+    payload = torch.load(path, weights_only=True)
+    header = json.loads(payload["header_json"])
+    header["architecture"]["features"] = "world"
+    payload["header_json"] = json.dumps(header)
+    torch.save(payload, tmp_path / "bad.pt")
+    with pytest.raises(CheckpointError, match="features do not match"):
+        load_policy(tmp_path / "bad.pt")
+    header["architecture"]["features"] = "polar-ish"
+    payload["header_json"] = json.dumps(header)
+    torch.save(payload, tmp_path / "bad2.pt")
+    with pytest.raises(CheckpointError, match="unknown feature kind"):
+        load_policy(tmp_path / "bad2.pt")
+    with pytest.raises(ConfigError, match="policy.features"):
+        PolicyConfig((8,), "tanh", "sideways").validate()
+
+
+@pytest.mark.parametrize("player", ["pursuer", "evader"])
+def test_mirror_signs_reflect_the_scene(player):
+    """Reflecting the whole game across the x-axis (Q -> F Q F) equals flipping the mirror_signs columns."""
+    from learngame.policies.features import features_for, mirror_signs
+
+    params = _full_q(_params(24, 8))
+    state = _state(params)
+    F = torch.tensor([1.0, -1.0], dtype=torch.float64)
+    p, st = params.clone(), state.clone()
+    for k in ("x_p0", "x_e0", "x_w0", "rho", "rho_bar"):
+        p[k] = p[k] * F
+    for k in ("x_p", "x_e"):
+        st[k] = st[k] * F
+    p["Q"] = p["Q"] * torch.outer(F, F)
+    info_of = pursuer_info if player == "pursuer" else evader_info
+    f, f_ref = features_for(player, info_of(state, params), "los"), features_for(player, info_of(st, p), "los")
+    signs = mirror_signs(player).double()
+    assert (signs < 0).sum() >= 2
+    torch.testing.assert_close(f_ref, f * signs, atol=1e-10, rtol=1e-10)
+    assert not torch.allclose(f_ref, f)  # the reflection does change the features
+    with pytest.raises(ValueError, match="line-of-sight"):
+        mirror_signs(player, "world")

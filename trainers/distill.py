@@ -47,7 +47,7 @@ from learngame.evaluate_distill import Reference, expert_reference, heading_erro
 from learngame.game.events import Outcome
 from learngame.game.referee import initial_state, referee_step
 from learngame.info import info_for
-from learngame.policies.features import FEATURES, feature_dim, feature_names
+from learngame.policies.features import feature_dim, feature_names, features_for, mirror_signs, policy_frame, to_frame
 from learngame.policies.mlp import HeadingPolicy, PolicyConfig, PolicyStrategy, normalization_stats
 from learngame.policies.schedules import BetaScheduleConfig
 from learngame.runs import RunDir, seed_everything
@@ -136,6 +136,9 @@ class DistillConfig:
     """Fraction of episodes held out for validation / early stopping (split by episode)."""
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     """Network architecture (hidden widths, activation)."""
+    augment_mirror: bool = False
+    """Add every training sample reflected across the line of sight (a symmetry of the game; needs
+    ``policy.features: los``). Validation samples are not reflected."""
     loss: str = "cosine"
     """Heading loss: ``cosine`` (``1 - cos`` of the angle error) or ``angular`` (squared angle, rad^2)."""
     batch_size: int = 512
@@ -199,6 +202,8 @@ class DistillConfig:
             raise ConfigError(f"lr_min_factor: must lie in (0, 1], got {self.lr_min_factor}")
         if self.weight_decay < 0:
             raise ConfigError(f"weight_decay: must be >= 0, got {self.weight_decay}")
+        if self.augment_mirror and self.policy.features != "los":
+            raise ConfigError(f"augment_mirror: reflection needs policy.features=los, got {self.policy.features!r}")
         self.scenario.validate("scenario")
         self.distribution.validate("distribution")
         if hasattr(self.policy, "validate"):
@@ -244,6 +249,7 @@ def rollout_relabel(
     beta: float = 1.0,
     generator: torch.Generator | None = None,
     mode: str = "discrete",
+    kind: str = "world",
 ) -> tuple[TensorDict, Tensor]:
     """Play ``B`` episodes of the mixture policy against ``opponent``; label every visited state.
 
@@ -253,12 +259,12 @@ def rollout_relabel(
     The expert is reset at the start, so its warm starts follow the visited states. Only the rows still
     running are handed to the strategies (see :func:`learngame.evaluate_distill.closed_loop`).
 
-    Returns ``(samples [M], outcome [B])``: ``samples`` holds ``obs`` (features, float32), ``target``
-    (unit expert heading, float32), ``row`` (episode row) and ``step`` of every running step.
+    Returns ``(samples [M], outcome [B])``: ``samples`` holds ``obs`` (``kind`` features, float32),
+    ``target`` (unit expert heading in the policy's frame, :func:`policy_targets`, float32), ``row``
+    (episode row) and ``step`` of every running step.
     """
     state = initial_state(params)
     other = OTHER[player]
-    features = FEATURES[player]
     for strat, who in ((expert, player), (opponent, other), (learner, player)):
         if strat is not None:
             strat.reset(info_for(who, state, params))
@@ -282,7 +288,8 @@ def rollout_relabel(
         a_opp = opponent.act_rows(info_for(other, sub_state, sub_params), idx)["action"]
         out.append(
             TensorDict(
-                {"obs": features(info).float(), "target": unit(a_exp).float(), "row": idx, "step": sub_state["step"]},
+                {"obs": features_for(player, info, kind).float(), "target": policy_targets(player, info, a_exp, kind),
+                 "row": idx, "step": sub_state["step"]},
                 batch_size=[idx.numel()],
             )
         )
@@ -291,6 +298,13 @@ def rollout_relabel(
         u, v = (a_full, opp_full) if player == "pursuer" else (opp_full, a_full)
         state = referee_step(state, params, u, v, mode)
     return torch.cat(out), state["outcome"]
+
+
+def policy_targets(player: str, info: TensorDict, action: Tensor, kind: str) -> Tensor:
+    """The expert's unit heading in the frame a ``kind`` policy predicts in (world axes or line of sight)."""
+    h = unit(action)
+    frame = policy_frame(player, info, kind)
+    return (h if frame is None else to_frame(h, frame.to(h))).float()
 
 
 class Aggregate:
@@ -464,7 +478,7 @@ def collect(
         params = _sample(cfg, b, generator)
         expert, opponent = build_strategies(cfg)
         samples, outcome = rollout_relabel(
-            params, cfg.player, expert, opponent, learner, beta, generator, cfg.scenario.event_mode
+            params, cfg.player, expert, opponent, learner, beta, generator, cfg.scenario.event_mode, cfg.policy.features
         )
         samples["row"] = samples["row"] + done
         chunks.append(samples)
@@ -485,7 +499,7 @@ def save_samples(path: Path, data: TensorDict, cfg: DistillConfig) -> Path:
 
     blob = {k: data[k].cpu() for k in SAMPLE_KEYS}
     blob["meta"] = {"format": "learngame-distill-samples", "player": cfg.player, "expert": to_dict(cfg.expert),
-                    "feature_names": list(feature_names(cfg.player))}
+                    "feature_names": list(feature_names(cfg.player, cfg.policy.features))}
     tmp = path.with_name(path.name + ".tmp")
     torch.save(blob, tmp)
     os.replace(tmp, path)
@@ -500,7 +514,8 @@ def _saved_samples(cfg: DistillConfig, path: Path) -> tuple[TensorDict, int, dic
     meta = blob.get("meta", {}) if isinstance(blob, dict) else {}
     if meta.get("format") != "learngame-distill-samples":
         raise ConfigError(f"dataset: {path} is neither a generated dataset folder nor a distill dataset.pt")
-    want = {"player": cfg.player, "expert": to_dict(cfg.expert), "feature_names": list(feature_names(cfg.player))}
+    want = {"player": cfg.player, "expert": to_dict(cfg.expert),
+            "feature_names": list(feature_names(cfg.player, cfg.policy.features))}
     for k, v in want.items():
         if meta.get(k) != v:
             raise ConfigError(f"dataset: {path} holds {k}={meta.get(k)}, the config needs {v}")
@@ -528,17 +543,31 @@ def dataset_samples(cfg: DistillConfig) -> tuple[TensorDict, int, dict[str, int]
         raise ConfigError(f"dataset: {path} holds a {cfg.player} expert {used}, the config's expert is {want}")
     steps = load_dataset(path, device=cfg.device)
     episode_ids, row = torch.unique(steps["episode"], return_inverse=True)
+    kind = cfg.policy.features
+    info = steps[(cfg.player, "info")]
+    # world features are stored as they were computed; other kinds are computed from the stored info sets
+    obs = steps[(cfg.player, "obs")].float() if kind == "world" else features_for(cfg.player, info, kind).float()
     samples = TensorDict(
-        {"obs": steps[(cfg.player, "obs")].float(), "target": unit(steps[(cfg.player, "heading")]).float(),
+        {"obs": obs, "target": policy_targets(cfg.player, info, steps[(cfg.player, "heading")], kind),
          "row": row, "step": steps["step"]},
         batch_size=steps.batch_size,
     )
     return samples, int(episode_ids.numel()), outcome_counts(load_episodes(path)["outcome"])
 
 
+def mirrored(cfg: DistillConfig, train: TensorDict) -> TensorDict:
+    """``train`` plus its reflection across the line of sight when ``cfg.augment_mirror`` (else ``train``)."""
+    if not cfg.augment_mirror:
+        return train
+    ref = train.clone()
+    ref["obs"] = train["obs"] * mirror_signs(cfg.player).to(train["obs"])
+    ref["target"] = train["target"] * torch.tensor([1.0, -1.0]).to(train["target"])
+    return torch.cat([train, ref])
+
+
 def make_net(cfg: DistillConfig, train_obs: Tensor) -> HeadingPolicy:
     """A fresh policy with input normalisation from the BC training split."""
-    net = HeadingPolicy(feature_dim(cfg.player), cfg.policy).to(cfg.device)
+    net = HeadingPolicy(feature_dim(cfg.player, cfg.policy.features), cfg.policy).to(cfg.device)
     net.set_normalization(*normalization_stats(train_obs))
     return net
 
@@ -648,6 +677,7 @@ def distill(cfg: DistillConfig, out: str | Path | None = None, root: str | Path 
         samples, n_bc, outcomes = pre_loaded
     data.add(samples, n_bc, 0)
     train, val = data.split()
+    train = mirrored(cfg, train)
     net = make_net(cfg, train["obs"])
     epoch_rows: list[dict] = []
     round_rows: list[dict] = []
@@ -665,6 +695,7 @@ def distill(cfg: DistillConfig, out: str | Path | None = None, root: str | Path 
             data.add(samples, cfg.dagger.episodes, r)
             data.trim(cfg.dagger.max_samples, cfg.dagger.window_rounds, r)
             train, val = data.split()
+            train = mirrored(cfg, train)
         rows = fit(net, train, val, cfg, cfg.epochs if r == 0 else cfg.dagger.epochs, generator, r)
         epoch_rows += rows
         row: dict[str, Any] = {

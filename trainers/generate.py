@@ -316,12 +316,20 @@ def _strategies(cfg: GenerateConfig, device: str) -> tuple[Any, Any]:
     return out[0], out[1]
 
 
-def generate(cfg: GenerateConfig, resume: bool = False, max_chunks: int | None = None) -> Path:
+def generate(
+    cfg: GenerateConfig, resume: bool = False, max_chunks: int | None = None, shard: tuple[int, int] = (0, 1)
+) -> Path:
     """Generate (or, with ``resume``, finish) the dataset of ``cfg`` in ``cfg.out``; returns the folder.
 
     ``max_chunks`` stops after writing that many chunks in this call (as if the run had been killed).
+    ``shard = (k, n)`` writes only the chunks ``i`` with ``i % n == k``, so ``n`` processes (started after
+    the first one wrote the manifest, each with ``resume=True``) fill one dataset together; the chunks
+    depend on ``(seed, i)`` alone, so the result equals a single-process run.
     """
     cfg.validate()
+    k_shard, n_shard = shard
+    if n_shard < 1 or not 0 <= k_shard < n_shard:
+        raise ValueError(f"shard: expected K/N with 0 <= K < N, got {k_shard}/{n_shard}")
     root = Path(cfg.out)
     device = cfg.resolved_device
     dtype = dtype_of(cfg.game.dtype)
@@ -348,11 +356,12 @@ def generate(cfg: GenerateConfig, resume: bool = False, max_chunks: int | None =
         root.mkdir(parents=True, exist_ok=True)
         _write_json_atomic(man_path, manifest)
     (root / "chunks").mkdir(exist_ok=True)
-    for p in (root / "chunks").iterdir():  # chunks that were in flight when a previous run died
-        if p.name.startswith(TMP_PREFIX):
+    mine = lambda i: i % n_shard == k_shard  # noqa: E731
+    for p in (root / "chunks").iterdir():  # this shard's chunks that were in flight when a previous run died
+        if p.name.startswith(TMP_PREFIX) and mine(int(p.name[len(TMP_PREFIX):])):
             shutil.rmtree(p)
     done = set(completed_chunks(root))
-    todo = [i for i in range(cfg.n_chunks) if i not in done]
+    todo = [i for i in range(cfg.n_chunks) if i not in done and mine(i)]
     if max_chunks is not None:
         todo = todo[: max(0, int(max_chunks))]
 

@@ -17,6 +17,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="DIR", help="dataset folder (overrides the config's out)")
     p.add_argument("--resume", action="store_true", help="continue the dataset already in the output folder")
     p.add_argument("--max-chunks", type=int, metavar="K", help="stop after writing K chunks in this call")
+    p.add_argument("--shard", metavar="K/N", default="0/1",
+                   help="write only the chunks i with i %% N == K; start N processes (the 2nd..Nth with --resume) to fill one dataset")
     p.add_argument("--threads", type=int, metavar="N", help="torch.set_num_threads(N) for this run (default: learngame --threads, i.e. 1)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="tqdm progress bar with ETA on stderr (default: the config's progress)")
@@ -39,7 +41,11 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     if args.max_chunks is not None and args.max_chunks < 0:
         raise ValueError(f"--max-chunks: must be >= 0, got {args.max_chunks}")
-    root = generate(cfg, resume=args.resume, max_chunks=args.max_chunks)
+    try:
+        k, n = (int(x) for x in args.shard.split("/"))
+    except ValueError:
+        raise ValueError(f"--shard: expected K/N (e.g. 1/2), got {args.shard!r}") from None
+    root = generate(cfg, resume=args.resume, max_chunks=args.max_chunks, shard=(k, n))
     summary = json.loads((root / "summary.json").read_text())
     print(json.dumps({"out": str(root), **summary}))
     return 0

@@ -27,7 +27,7 @@ from typing import Any
 import torch
 
 from learngame.config import ConfigError, to_dict
-from learngame.policies.features import INFO_KEYS, feature_dim, feature_names
+from learngame.policies.features import FEATURE_KINDS, INFO_KEYS, feature_dim, feature_names
 from learngame.policies.mlp import HeadingPolicy, PolicyConfig, PolicyStrategy
 
 FORMAT = "learngame-policy"
@@ -100,10 +100,11 @@ def make_header(
     if player not in INFO_KEYS:
         raise ValueError(f"save_policy: player must be 'pursuer' or 'evader', got {player!r}")
     cfg = policy_cfg or net.cfg
-    if tuple(cfg.hidden) != tuple(net.cfg.hidden) or cfg.activation != net.cfg.activation:
+    if (tuple(cfg.hidden), cfg.activation, cfg.features) != (tuple(net.cfg.hidden), net.cfg.activation, net.cfg.features):
         raise ValueError(f"save_policy: policy_cfg {to_dict(cfg)} does not describe the network {to_dict(net.cfg)}")
-    if net.in_dim != feature_dim(player):
-        raise ValueError(f"save_policy: a {player} network needs in_dim={feature_dim(player)}, got {net.in_dim}")
+    kind = net.cfg.features
+    if net.in_dim != feature_dim(player, kind):
+        raise ValueError(f"save_policy: a {player} {kind} network needs in_dim={feature_dim(player, kind)}, got {net.in_dim}")
     return {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
@@ -115,11 +116,12 @@ def make_header(
             "activation": net.cfg.activation,
             "out_dim": 2,
             "dtype": str(net.obs_mean.dtype).removeprefix("torch."),
+            "features": kind,
         },
         "in_dim": net.in_dim,
         "normalization": {"mean": net.obs_mean.tolist(), "std": net.obs_std.tolist()},
         "info_keys": list(INFO_KEYS[player]),
-        "feature_names": list(feature_names(player)),
+        "feature_names": list(feature_names(player, kind)),
         "train_config": _jsonable(train_config, "train_config"),
         "dataset": _jsonable(dataset, "dataset"),
         "metrics": _jsonable(metrics, "metrics"),
@@ -242,15 +244,18 @@ def _build(path: Path, header: dict[str, Any], state: dict[str, torch.Tensor]) -
         raise CheckpointError(f"{path}: unknown architecture {arch['class']!r} with out_dim {arch['out_dim']!r}")
     if arch["dtype"] not in ("float32", "float64"):
         raise CheckpointError(f"{path}: unsupported architecture dtype {arch['dtype']!r}")
-    if header["in_dim"] != feature_dim(player) or list(header["feature_names"]) != list(feature_names(player)):
+    kind = arch.get("features", "world")  # headers written before the los features have world ones
+    if kind not in FEATURE_KINDS:
+        raise CheckpointError(f"{path}: unknown feature kind {kind!r} in header (known: {', '.join(FEATURE_KINDS)})")
+    if header["in_dim"] != feature_dim(player, kind) or list(header["feature_names"]) != list(feature_names(player, kind)):
         raise CheckpointError(
-            f"{path}: features do not match this learngame's {player} features"
-            f" (checkpoint in_dim {header['in_dim']}, expected {feature_dim(player)})"
+            f"{path}: features do not match this learngame's {player} {kind} features"
+            f" (checkpoint in_dim {header['in_dim']}, expected {feature_dim(player, kind)})"
         )
     if list(header["info_keys"]) != list(INFO_KEYS[player]):
         raise CheckpointError(f"{path}: information-set keys {header['info_keys']} are not the {player}'s")
     try:
-        cfg = PolicyConfig(tuple(arch["hidden"]), arch["activation"])
+        cfg = PolicyConfig(tuple(arch["hidden"]), arch["activation"], kind)
         cfg.validate("architecture")
         net = HeadingPolicy(int(header["in_dim"]), cfg).to(getattr(torch, arch["dtype"]))
     except (ConfigError, TypeError, ValueError) as e:

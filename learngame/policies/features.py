@@ -13,6 +13,13 @@ desensitised ``P_r``. Relative vectors are expressed from the player's own posit
 function is the paper's logistic one (the relevance name is not part of the information set).
 
 All features are batched over any leading shape ``[...]`` and keep the info set's dtype and device.
+
+Two feature sets (``kind``) exist. ``world`` (the environment's observation and the generator's stored
+``obs``) expresses vectors in the world axes. ``los`` expresses them in the player's line-of-sight frame
+(x-axis towards the opponent): the game is equivariant under rotations (the dynamics, constraints, relevance
+and the risk are; the Cartesian ``Q`` rotates as ``R^T Q R`` and the polar sensitivities are invariant), so a
+policy on ``los`` features outputs its heading in that frame (:func:`policy_frame`, :func:`from_frame`) and
+never has to learn the same manoeuvre once per direction.
 """
 
 from __future__ import annotations
@@ -52,13 +59,48 @@ EVADER_FEATURES: tuple[str, ...] = (
 nominal obstacle minus ``x_e``; ``dpw`` / ``dpw_nom``: true / nominal obstacle minus ``x_p``, i.e. where the
 pursuer really is w.r.t. the obstacle and where he believes it is, which deception exploits)."""
 
-FEATURE_NAMES: dict[str, tuple[str, ...]] = {"pursuer": PURSUER_FEATURES, "evader": EVADER_FEATURES}
+PURSUER_FEATURES_LOS: tuple[str, ...] = (
+    "dist_e", "dx_w_nom_los_1", "dx_w_nom_los_2", "clear_w_nom", "rho_bar_los_1", "rho_bar_los_2",
+    "t", "r_o", "eps", "u_c", "v_c", "dt",
+    "Q_los_11", "Q_los_12", "Q_los_22", "mask_1", "mask_2", "polar",
+    "S_gamma_los_1", "S_gamma_los_2", "g_nom", "risk_rate",
+)
+"""Columns of :func:`pursuer_features_los`: the ``world`` columns in the frame ``[los_e, perp(los_e)]``
+(``Q_los = R^T Q R`` and ``S_gamma_los = R^T S_gamma`` for the Cartesian parametrisation; unchanged for the
+polar one, whose sensitivities are rotation invariant)."""
+
+EVADER_FEATURES_LOS: tuple[str, ...] = (
+    "dist_p",
+    "dx_w_los_1", "dx_w_los_2", "clear_w", "dx_w_nom_los_1", "dx_w_nom_los_2", "clear_w_nom",
+    "dpw_los_1", "dpw_los_2", "clear_p_w", "dpw_nom_los_1", "dpw_nom_los_2", "clear_p_w_nom",
+    "rho_los_1", "rho_los_2", "rho_bar_los_1", "rho_bar_los_2",
+    "t", "r_o", "eps", "u_c", "v_c", "dt",
+)
+"""Columns of :func:`evader_features_los`: the ``world`` columns in the frame ``[los_p, perp(los_p)]``."""
+
+FEATURE_KINDS: tuple[str, ...] = ("world", "los")
+"""Feature sets: world axes (the env observation) or the player's line-of-sight frame."""
+FEATURE_NAMES_BY_KIND: dict[str, dict[str, tuple[str, ...]]] = {
+    "world": {"pursuer": PURSUER_FEATURES, "evader": EVADER_FEATURES},
+    "los": {"pursuer": PURSUER_FEATURES_LOS, "evader": EVADER_FEATURES_LOS},
+}
+FEATURE_NAMES: dict[str, tuple[str, ...]] = FEATURE_NAMES_BY_KIND["world"]
 INFO_KEYS: dict[str, tuple[str, ...]] = {"pursuer": PURSUER_KEYS, "evader": EVADER_KEYS}
 
 
 def _unit(d: Tensor) -> tuple[Tensor, Tensor]:
     n = torch.linalg.vector_norm(d, dim=-1, keepdim=True)
     return n.squeeze(-1), d / n.clamp_min(1e-12)
+
+
+def to_frame(v: Tensor, e: Tensor) -> Tensor:
+    """Components ``[..., 2]`` of ``v`` in the orthonormal frame ``[e, perp(e)]`` (``e`` a unit vector)."""
+    return torch.stack([(v * e).sum(-1), e[..., 0] * v[..., 1] - e[..., 1] * v[..., 0]], -1)
+
+
+def from_frame(w: Tensor, e: Tensor) -> Tensor:
+    """Inverse of :func:`to_frame`: the world vector with components ``w`` in ``[e, perp(e)]``."""
+    return torch.stack([w[..., 0] * e[..., 0] - w[..., 1] * e[..., 1], w[..., 0] * e[..., 1] + w[..., 1] * e[..., 0]], -1)
 
 
 def pursuer_features(info: TensorDict) -> Tensor:
@@ -84,6 +126,49 @@ def pursuer_features(info: TensorDict) -> Tensor:
     return torch.cat(cols, dim=-1)
 
 
+def pursuer_features_los(info: TensorDict) -> Tensor:
+    """Pursuer observation in his line-of-sight frame (columns :data:`PURSUER_FEATURES_LOS`), from ``I_P``."""
+    info = info.select(*PURSUER_KEYS)
+    x_p, x_e, t, r_o = info["x_p"], info["x_e"], info["t"], info["r_o"]
+    rho_bar, Q, polar = info["rho_bar"], info["Q"], info["polar"]
+    x_w_nom = nominal_obstacle(info["x_w0"], rho_bar, t)
+    dist_e, e = _unit(x_e - x_p)
+    dist_w, _ = _unit(x_w_nom - x_p)
+    S_gamma = pursuer_rcs(x_p, x_w_nom, rho_bar, t, r_o, polar).squeeze(-2)
+    g_nom = constraint_g(x_p, x_w_nom, r_o)
+    rate = risk_rate(S_gamma.unsqueeze(-2), Q)
+    R = torch.stack([e, torch.stack([-e[..., 1], e[..., 0]], -1)], -1)  # columns e, perp(e)
+    cart = ~polar.bool()
+    S_los = torch.where(cart.unsqueeze(-1), to_frame(S_gamma, e), S_gamma)
+    Q_los = torch.where(cart[..., None, None], R.transpose(-1, -2) @ Q @ R, Q)
+    q = Q.flatten(-2)[..., [0, 3]]
+    cols = [
+        dist_e.unsqueeze(-1), to_frame(x_w_nom - x_p, e), (dist_w - r_o).unsqueeze(-1), to_frame(rho_bar, e),
+        torch.stack([t, r_o, info["eps"], info["u_c"], info["v_c"], info["dt"]], dim=-1),
+        Q_los.flatten(-2)[..., [0, 1, 3]], (q > 0).to(x_p.dtype), polar.to(x_p.dtype).unsqueeze(-1),
+        S_los, torch.stack([g_nom, rate], dim=-1),
+    ]
+    return torch.cat(cols, dim=-1)
+
+
+def evader_features_los(info: TensorDict) -> Tensor:
+    """Evader observation in her line-of-sight frame (columns :data:`EVADER_FEATURES_LOS`), from ``I_E``."""
+    info = info.select(*EVADER_KEYS)
+    x_p, x_e, t, r_o = info["x_p"], info["x_e"], info["t"], info["r_o"]
+    x_w = true_obstacle(info["x_w0"], info["rho"], t)
+    x_w_nom = nominal_obstacle(info["x_w0"], info["rho_bar"], t)
+    dist_p, e = _unit(x_p - x_e)
+    cols = [dist_p.unsqueeze(-1)]
+    for a, b in ((x_w, x_e), (x_w_nom, x_e), (x_w, x_p), (x_w_nom, x_p)):
+        d = a - b
+        cols += [to_frame(d, e), (torch.linalg.vector_norm(d, dim=-1) - r_o).unsqueeze(-1)]
+    cols += [
+        to_frame(info["rho"], e), to_frame(info["rho_bar"], e),
+        torch.stack([t, r_o, info["eps"], info["u_c"], info["v_c"], info["dt"]], dim=-1),
+    ]
+    return torch.cat(cols, dim=-1)
+
+
 def evader_features(info: TensorDict) -> Tensor:
     """Evader observation ``[..., F_E]`` (columns :data:`EVADER_FEATURES`) from ``I_E`` only."""
     info = info.select(*EVADER_KEYS)
@@ -103,7 +188,10 @@ def evader_features(info: TensorDict) -> Tensor:
 
 
 FEATURES: dict[str, Callable[[TensorDict], Tensor]] = {"pursuer": pursuer_features, "evader": evader_features}
-"""Feature function of each player."""
+"""``world`` feature function of each player."""
+FEATURES_BY_KIND: dict[str, dict[str, Callable[[TensorDict], Tensor]]] = {
+    "world": FEATURES, "los": {"pursuer": pursuer_features_los, "evader": evader_features_los},
+}
 
 
 def _check_player(player: str) -> str:
@@ -112,16 +200,46 @@ def _check_player(player: str) -> str:
     return player
 
 
-def feature_dim(player: str) -> int:
+def _check_kind(kind: str) -> str:
+    if kind not in FEATURES_BY_KIND:
+        raise ValueError(f"feature kind must be one of {FEATURE_KINDS}, got {kind!r}")
+    return kind
+
+
+def feature_dim(player: str, kind: str = "world") -> int:
     """Number of feature columns ``F_P`` / ``F_E`` of ``player``."""
-    return len(FEATURE_NAMES[_check_player(player)])
+    return len(feature_names(player, kind))
 
 
-def feature_names(player: str) -> tuple[str, ...]:
+def feature_names(player: str, kind: str = "world") -> tuple[str, ...]:
     """Column names of ``player``'s features (stored in checkpoint headers)."""
-    return FEATURE_NAMES[_check_player(player)]
+    return FEATURE_NAMES_BY_KIND[_check_kind(kind)][_check_player(player)]
 
 
-def features_for(player: str, info: TensorDict) -> Tensor:
-    """``FEATURES[player](info)``."""
-    return FEATURES[_check_player(player)](info)
+def features_for(player: str, info: TensorDict, kind: str = "world") -> Tensor:
+    """``player``'s features of kind ``kind`` from his/her information set."""
+    return FEATURES_BY_KIND[_check_kind(kind)][_check_player(player)](info)
+
+
+def mirror_signs(player: str, kind: str = "los") -> Tensor:
+    """Per-column signs ``[F]`` that reflect ``kind`` features across the line of sight (``y -> -y``).
+
+    The game is symmetric under that reflection (dynamics, constraints, relevance; the risk with ``Q``
+    mapped to ``F Q F``, ``F = diag(1, -1)``, in both parametrisations), so a reflected sample with the
+    reflected expert heading ``[h_1, -h_2]`` is again a valid sample. Only defined for ``los`` features."""
+    if _check_kind(kind) != "los":
+        raise ValueError(f"mirror_signs: reflection needs line-of-sight features, not {kind!r}")
+    names = feature_names(player, kind)
+    return torch.tensor([-1.0 if n.endswith("_los_2") or n == "Q_los_12" else 1.0 for n in names])
+
+
+def policy_frame(player: str, info: TensorDict, kind: str = "world") -> Tensor | None:
+    """Unit x-axis ``[..., 2]`` of the frame a ``kind`` policy's heading is expressed in (``None``: world).
+
+    ``los``: towards the opponent, from the player's own information set (both know both positions)."""
+    if _check_kind(kind) == "world":
+        return None
+    keys = INFO_KEYS[_check_player(player)]
+    info = info.select(*keys)
+    d = info["x_e"] - info["x_p"] if player == "pursuer" else info["x_p"] - info["x_e"]
+    return _unit(d)[1]

@@ -16,7 +16,7 @@ from tensordict.nn import TensorDictModule
 from torch import Tensor, nn
 
 from learngame.config import ConfigError
-from learngame.policies.features import feature_dim, features_for
+from learngame.policies.features import FEATURE_KINDS, feature_dim, features_for, from_frame, policy_frame
 from learngame.strategies.base import Strategy
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {
@@ -41,6 +41,9 @@ class PolicyConfig:
     """Widths of the hidden layers (may be empty: a linear policy)."""
     activation: str = "tanh"
     """Hidden activation: tanh, relu, elu, gelu, silu or softplus."""
+    features: str = "world"
+    """Input features and output frame (learngame.policies.features): ``world`` axes or ``los``, the
+    player's line-of-sight frame (rotation-equivariant policy: the heading is predicted in that frame)."""
 
     def validate(self, prefix: str = "policy") -> None:
         for i, h in enumerate(self.hidden):
@@ -48,6 +51,8 @@ class PolicyConfig:
                 raise ConfigError(f"{prefix}.hidden[{i}]: must be a positive integer, got {h!r}")
         if self.activation not in ACTIVATIONS:
             raise ConfigError(f"{prefix}.activation: unknown {self.activation!r}; choose from {sorted(ACTIVATIONS)}")
+        if self.features not in FEATURE_KINDS:
+            raise ConfigError(f"{prefix}.features: unknown {self.features!r}; choose from {list(FEATURE_KINDS)}")
 
 
 def normalization_stats(features: Tensor) -> tuple[Tensor, Tensor]:
@@ -66,7 +71,7 @@ class HeadingPolicy(nn.Module):
         if isinstance(in_dim, bool) or not isinstance(in_dim, int) or in_dim < 1:
             raise ValueError(f"in_dim must be a positive integer, got {in_dim!r}")
         self.in_dim = in_dim
-        self.cfg = PolicyConfig(tuple(int(h) for h in cfg.hidden), cfg.activation)
+        self.cfg = PolicyConfig(tuple(int(h) for h in cfg.hidden), cfg.activation, cfg.features)
         layers: list[nn.Module] = []
         width = in_dim
         for h in self.cfg.hidden:
@@ -107,6 +112,8 @@ class HeadingPolicy(nn.Module):
 class PolicyStrategy(Strategy):
     """A learned feedback strategy: ``info -> features -> heading -> speed * heading``.
 
+    A ``los`` network's heading is in the line-of-sight frame and is rotated back to the world axes here.
+
     ``speed`` is ``info["u_c"]`` for the pursuer and ``info["v_c"]`` for the evader. The features come from
     :mod:`learngame.policies.features`, which read only the player's information set. ``act`` runs without
     autograd unless ``differentiable=True``. The action has the info set's dtype and device.
@@ -117,8 +124,9 @@ class PolicyStrategy(Strategy):
     ) -> None:
         if player not in ("pursuer", "evader"):
             raise ValueError(f"player must be 'pursuer' or 'evader', got {player!r}")
-        if net.in_dim != feature_dim(player):
-            raise ValueError(f"{player} policy needs in_dim={feature_dim(player)}, got a network with {net.in_dim}")
+        kind = net.cfg.features
+        if net.in_dim != feature_dim(player, kind):
+            raise ValueError(f"{player} {kind} policy needs in_dim={feature_dim(player, kind)}, got a network with {net.in_dim}")
         self.net = net
         self.player = player  # type: ignore[misc]  # per-instance: one class serves both players
         self.header = dict(header or {})
@@ -130,13 +138,16 @@ class PolicyStrategy(Strategy):
 
     def features(self, info: TensorDict) -> Tensor:
         """The player's features of ``info`` (see :mod:`learngame.policies.features`)."""
-        return features_for(self.player, info)
+        return features_for(self.player, info, self.net.cfg.features)
 
     def act(self, info: TensorDict) -> TensorDict:
         speed = info["u_c"] if self.player == "pursuer" else info["v_c"]
         with torch.set_grad_enabled(self.differentiable and torch.is_grad_enabled()):
             f = self.features(info).to(self.device)
             heading = self.net(f).to(dtype=speed.dtype, device=speed.device)
+            frame = policy_frame(self.player, info, self.net.cfg.features)
+            if frame is not None:
+                heading = from_frame(heading, frame.to(heading))
         return TensorDict({"action": speed.unsqueeze(-1) * heading}, batch_size=info.batch_size, device=info.device)
 
     def as_tensordict_module(
@@ -146,4 +157,5 @@ class PolicyStrategy(Strategy):
         return self.net.as_tensordict_module(in_key or (self.player, "obs"), out_key or (self.player, "heading"))
 
     def __repr__(self) -> str:
-        return f"PolicyStrategy(player={self.player!r}, hidden={self.net.cfg.hidden}, activation={self.net.cfg.activation!r})"
+        c = self.net.cfg
+        return f"PolicyStrategy(player={self.player!r}, hidden={c.hidden}, activation={c.activation!r}, features={c.features!r})"
