@@ -161,6 +161,14 @@ def expert_turns(action: Tensor, row: Tensor) -> tuple[Tensor, Tensor]:
     return torch.cat([z, turn]), torch.cat([turn, z])
 
 
+def previous_commands(action: Tensor, row: Tensor) -> Tensor:
+    """Each decision's previous command in the same episode ``[M, 2]`` (NaN at the first); episode-major."""
+    prev = torch.full_like(action, torch.nan)
+    same = (row[1:] == row[:-1]).unsqueeze(-1)
+    prev[1:] = torch.where(same, action[:-1], prev[1:])
+    return prev
+
+
 def _pair(player: str, own: Strategy, opponent: Strategy) -> tuple[Strategy, Strategy]:
     if player not in ("pursuer", "evader"):
         raise ValueError(f"player must be 'pursuer' or 'evader', got {player!r}")
@@ -209,11 +217,18 @@ def paired_evaluation(
     # Heading error on the expert-visited states (no closed loop needed: one batched call per chunk).
     errs = []
     n = reference.info.batch_size[0]
+    prev = None
+    if getattr(learned, "uses_memory", False):
+        if reference.row is None:
+            raise ValueError("paired_evaluation: a policy with memory needs the reference's episode rows")
+        prev = previous_commands(reference.action, reference.row)
     for s in range(0, n, chunk):
         info = reference.info[s : s + chunk]
-        if hasattr(learned, "reset"):
+        if prev is not None:  # the state the expert visited includes its own previous command
+            a = learned.act_given(info, prev[s : s + chunk])["action"]
+        else:
             learned.reset(info)
-        a = learned.act(info)["action"]
+            a = learned.act(info)["action"]
         errs.append(heading_error_deg(a.to(reference.action.dtype), reference.action[s : s + chunk]))
     err = torch.cat(errs) if errs else torch.zeros(0)
     metrics: dict[str, float | int | bool] = {

@@ -457,3 +457,31 @@ def test_los_policy_distills_from_a_generated_dataset(tmp_path):
     assert summary["rounds"][-1]["heading_error_deg_mean"] < 5.0
     loaded = load_policy(summary["checkpoints"]["final"])
     assert loaded.net.cfg.features == "los"
+
+
+def test_previous_actions_in_any_record_order():
+    from trainers.distill import previous_actions
+
+    ep = torch.tensor([0, 0, 0, 1, 1, 2])
+    st = torch.tensor([0, 1, 2, 0, 1, 0])
+    a = torch.arange(12, dtype=torch.float64).reshape(6, 2)
+    perm = torch.tensor([4, 0, 5, 2, 1, 3])
+    prev = previous_actions(a[perm], ep[perm], st[perm])
+    want = torch.tensor([[0, 1], [2, 3], [6, 7]], dtype=torch.float64)  # prev of (0,1), (0,2), (1,1)
+    assert torch.isnan(prev[[1, 2, 5]]).all()  # records (0,0), (2,0), (1,0)
+    torch.testing.assert_close(prev[[4, 3, 0]], want)
+
+
+def test_memory_policy_distills_and_dagger_runs(tmp_path):
+    cfg = load_distill_config(TINY, FAST + ["policy.features=los", "policy.memory=true", "augment_mirror=true",
+                                            "epochs=30", "patience=30", "eval.episodes=6"])
+    summary = distill(cfg, out=tmp_path / "run")
+    loaded = load_policy(summary["checkpoints"]["final"])
+    assert loaded.uses_memory and loaded.net.in_dim == cfg_dim(cfg)
+    assert summary["rounds"][-1]["heading_error_deg_mean"] < 5.0
+
+
+def cfg_dim(cfg) -> int:
+    from learngame.policies.features import policy_input_dim
+
+    return policy_input_dim(cfg.player, cfg.policy.features, cfg.policy.memory)

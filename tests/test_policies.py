@@ -241,7 +241,7 @@ def test_checkpoint_header_contents(tmp_path):
     h = read_header(path)
     assert h["format_version"] == 1 and h["player"] == "pursuer"
     assert h["architecture"] == {"class": "HeadingPolicy", "hidden": [32, 16], "activation": "tanh", "out_dim": 2,
-                                 "dtype": "float32"}
+                                 "dtype": "float32", "features": "world", "memory": False}
     assert h["in_dim"] == feature_dim("pursuer") and h["feature_names"] == list(feature_names("pursuer"))
     assert h["info_keys"] == list(PURSUER_KEYS) and "rho" not in h["info_keys"]
     np.testing.assert_allclose(h["normalization"]["mean"], net.obs_mean.numpy(), rtol=1e-6)
@@ -461,3 +461,63 @@ def test_mirror_signs_reflect_the_scene(player):
     assert not torch.allclose(f_ref, f)  # the reflection does change the features
     with pytest.raises(ValueError, match="line-of-sight"):
         mirror_signs(player, "world")
+
+
+# ------------------------------------------------------------------------------------------------
+# Policies with memory (own previous command)
+# ------------------------------------------------------------------------------------------------
+
+
+def _memory_policy(player: str = "pursuer", kind: str = "los", seed: int = 2) -> PolicyStrategy:
+    from learngame.policies.features import policy_input_dim
+
+    torch.manual_seed(seed)
+    net = HeadingPolicy(policy_input_dim(player, kind, True), PolicyConfig((16,), "tanh", kind, True)).double()
+    return PolicyStrategy(net, player)
+
+
+def test_memory_policy_keeps_its_previous_command_per_row():
+    from learngame.policies.features import MEMORY_FEATURES, memory_features, policy_input_names
+
+    assert policy_input_names("pursuer", "los", True)[-3:] == MEMORY_FEATURES
+    params = _params(6, 1)
+    s0 = initial_state(params)
+    s1 = referee_step(s0, params, PurePursuit()(pursuer_info(s0, params)), Flee()(evader_info(s0, params)))
+    pol = _memory_policy()
+    a0 = pol.act(pursuer_info(s0, params))["action"]
+    none = torch.full_like(a0, torch.nan)
+    assert torch.equal(a0, pol.act_given(pursuer_info(s0, params), none)["action"])  # t = 0: no memory
+    a1 = pol.act(pursuer_info(s1, params))["action"]
+    torch.testing.assert_close(a1, pol.act_given(pursuer_info(s1, params), a0)["action"])
+    assert not torch.allclose(a1, pol.act_given(pursuer_info(s1, params), none)["action"])  # memory matters
+    # rows: only rows 1 and 4 act; the others keep their memory
+    rows = torch.tensor([1, 4])
+    a2 = pol.act_rows(pursuer_info(s1, params)[rows], rows)["action"]
+    torch.testing.assert_close(a2, pol.act_given(pursuer_info(s1, params)[rows], a1[rows])["action"])
+    pol.reset(pursuer_info(s1, params), mask=torch.tensor([True, False, False, False, False, False]))
+    assert torch.isnan(pol._prev[0]).all() and torch.equal(pol._prev[2], a1[2])
+    m = memory_features(torch.tensor([[torch.nan, torch.nan], [0.0, 2.0]], dtype=torch.float64), None)
+    assert m.tolist() == [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0]]
+
+
+def test_memory_policy_checkpoint_round_trip_in_closed_loop(tmp_path):
+    pol = _memory_policy("evader", "world")
+    path = save_policy(tmp_path / "mem.pt", pol.net, player="evader")
+    loaded = load_policy(path)
+    assert loaded.uses_memory and read_header(path)["architecture"]["memory"] is True
+    params = _params(5, 7)
+    a = simulate(params, PurePursuit(), pol, record_lookahead=False)
+    b = simulate(params, PurePursuit(), loaded, record_lookahead=False)
+    assert torch.equal(a["v"], b["v"]) and torch.equal(a["outcome"], b["outcome"])
+
+
+def test_memory_pursuer_unchanged_when_only_true_rho_changes():
+    params = _params(12, 9)
+    other = params.clone()
+    other["rho"] = params["rho"] + torch.tensor([0.25, -0.2], dtype=torch.float64)
+    pol = _memory_policy()
+    a = simulate(params, pol, Flee(), record_lookahead=False)
+    b = simulate(other, pol, Flee(), record_lookahead=False)
+    both = (a["outcome"] == 0) & (b["outcome"] == 0)  # steps at which both games still run
+    assert both.sum() > 50
+    assert torch.equal(a["u"][both], b["u"][both])

@@ -47,7 +47,14 @@ from learngame.evaluate_distill import Reference, expert_reference, heading_erro
 from learngame.game.events import Outcome
 from learngame.game.referee import initial_state, referee_step
 from learngame.info import info_for
-from learngame.policies.features import feature_dim, feature_names, features_for, mirror_signs, policy_frame, to_frame
+from learngame.policies.features import (
+    mirror_signs,
+    policy_frame,
+    policy_input_dim,
+    policy_input_names,
+    policy_inputs,
+    to_frame,
+)
 from learngame.policies.mlp import HeadingPolicy, PolicyConfig, PolicyStrategy, normalization_stats
 from learngame.policies.schedules import BetaScheduleConfig
 from learngame.runs import RunDir, seed_everything
@@ -250,6 +257,7 @@ def rollout_relabel(
     generator: torch.Generator | None = None,
     mode: str = "discrete",
     kind: str = "world",
+    memory: bool = False,
 ) -> tuple[TensorDict, Tensor]:
     """Play ``B`` episodes of the mixture policy against ``opponent``; label every visited state.
 
@@ -259,7 +267,10 @@ def rollout_relabel(
     The expert is reset at the start, so its warm starts follow the visited states. Only the rows still
     running are handed to the strategies (see :func:`learngame.evaluate_distill.closed_loop`).
 
-    Returns ``(samples [M], outcome [B])``: ``samples`` holds ``obs`` (``kind`` features, float32),
+    With ``memory`` the samples also hold the player's previous EXECUTED command (the mixture's, not the
+    expert's plan), and a learner with memory is handed that same command (:meth:`PolicyStrategy.act_given`).
+
+    Returns ``(samples [M], outcome [B])``: ``samples`` holds ``obs`` (the policy's input, float32),
     ``target`` (unit expert heading in the policy's frame, :func:`policy_targets`, float32), ``row``
     (episode row) and ``step`` of every running step.
     """
@@ -270,6 +281,7 @@ def rollout_relabel(
             strat.reset(info_for(who, state, params))
     B = params.batch_size[0]
     out: list[TensorDict] = []
+    prev = torch.full_like(state["x_p"], torch.nan)  # the trained player's previous executed command
     for _ in range(max_steps(params)):
         running = state["outcome"] == Outcome.running
         if not bool(running.any()):
@@ -282,20 +294,24 @@ def rollout_relabel(
         a_exp = expert.act_rows(info, idx)["action"]
         a = a_exp
         if learner is not None and beta < 1.0:
-            a_lrn = learner.act_rows(info, idx)["action"].to(a_exp.dtype)
+            if getattr(learner, "uses_memory", False):
+                a_lrn = learner.act_given(info, prev[idx])["action"].to(a_exp.dtype)
+            else:
+                a_lrn = learner.act_rows(info, idx)["action"].to(a_exp.dtype)
             use_exp = (draw[idx.to(draw.device)] < beta).to(a_exp.device).unsqueeze(-1)
             a = torch.where(use_exp, a_exp, a_lrn)
         a_opp = opponent.act_rows(info_for(other, sub_state, sub_params), idx)["action"]
         out.append(
             TensorDict(
-                {"obs": features_for(player, info, kind).float(), "target": policy_targets(player, info, a_exp, kind),
-                 "row": idx, "step": sub_state["step"]},
+                {"obs": policy_inputs(player, info, kind, prev[idx] if memory else None).float(),
+                 "target": policy_targets(player, info, a_exp, kind), "row": idx, "step": sub_state["step"]},
                 batch_size=[idx.numel()],
             )
         )
         full = torch.zeros_like(state["x_p"])
         a_full, opp_full = full.index_copy(0, idx, a.to(full.dtype)), full.index_copy(0, idx, a_opp.to(full.dtype))
         u, v = (a_full, opp_full) if player == "pursuer" else (opp_full, a_full)
+        prev = prev.index_copy(0, idx, a.to(prev.dtype))
         state = referee_step(state, params, u, v, mode)
     return torch.cat(out), state["outcome"]
 
@@ -478,7 +494,8 @@ def collect(
         params = _sample(cfg, b, generator)
         expert, opponent = build_strategies(cfg)
         samples, outcome = rollout_relabel(
-            params, cfg.player, expert, opponent, learner, beta, generator, cfg.scenario.event_mode, cfg.policy.features
+            params, cfg.player, expert, opponent, learner, beta, generator, cfg.scenario.event_mode,
+            cfg.policy.features, cfg.policy.memory,
         )
         samples["row"] = samples["row"] + done
         chunks.append(samples)
@@ -499,11 +516,27 @@ def save_samples(path: Path, data: TensorDict, cfg: DistillConfig) -> Path:
 
     blob = {k: data[k].cpu() for k in SAMPLE_KEYS}
     blob["meta"] = {"format": "learngame-distill-samples", "player": cfg.player, "expert": to_dict(cfg.expert),
-                    "feature_names": list(feature_names(cfg.player, cfg.policy.features))}
+                    "feature_names": list(_input_names(cfg))}
     tmp = path.with_name(path.name + ".tmp")
     torch.save(blob, tmp)
     os.replace(tmp, path)
     return path
+
+
+def _input_names(cfg: DistillConfig) -> tuple[str, ...]:
+    return policy_input_names(cfg.player, cfg.policy.features, cfg.policy.memory)
+
+
+def previous_actions(action: Tensor, episode: Tensor, step: Tensor) -> Tensor:
+    """Each record's previous command in the same episode (NaN at its first decision); any record order."""
+    order = torch.argsort(episode * (int(step.max()) + 2) + step)
+    a, ep, st = action[order], episode[order], step[order]
+    prev = torch.full_like(a, torch.nan)
+    cont = (ep[1:] == ep[:-1]) & (st[1:] == st[:-1] + 1)
+    prev[1:] = torch.where(cont.unsqueeze(-1), a[:-1], prev[1:])
+    out = torch.empty_like(prev)
+    out[order] = prev
+    return out
 
 
 def _saved_samples(cfg: DistillConfig, path: Path) -> tuple[TensorDict, int, dict[str, int]]:
@@ -515,7 +548,7 @@ def _saved_samples(cfg: DistillConfig, path: Path) -> tuple[TensorDict, int, dic
     if meta.get("format") != "learngame-distill-samples":
         raise ConfigError(f"dataset: {path} is neither a generated dataset folder nor a distill dataset.pt")
     want = {"player": cfg.player, "expert": to_dict(cfg.expert),
-            "feature_names": list(feature_names(cfg.player, cfg.policy.features))}
+            "feature_names": list(_input_names(cfg))}
     for k, v in want.items():
         if meta.get(k) != v:
             raise ConfigError(f"dataset: {path} holds {k}={meta.get(k)}, the config needs {v}")
@@ -535,7 +568,7 @@ def dataset_samples(cfg: DistillConfig) -> tuple[TensorDict, int, dict[str, int]
     if path.is_file():
         return _saved_samples(cfg, path)
     manifest = read_manifest(path)
-    if list(manifest[f"{cfg.player}_features"]) != list(feature_names(cfg.player)):
+    if list(manifest[f"{cfg.player}_features"]) != list(policy_input_names(cfg.player)):
         raise ConfigError(f"dataset: {path} was generated with other {cfg.player} features than this learngame's")
     used = manifest["config"].get("game", {}).get(cfg.player, {})
     want = {"strategy": cfg.expert.strategy, "settings": dict(cfg.expert.settings)}
@@ -546,7 +579,11 @@ def dataset_samples(cfg: DistillConfig) -> tuple[TensorDict, int, dict[str, int]
     kind = cfg.policy.features
     info = steps[(cfg.player, "info")]
     # world features are stored as they were computed; other kinds are computed from the stored info sets
-    obs = steps[(cfg.player, "obs")].float() if kind == "world" else features_for(cfg.player, info, kind).float()
+    if kind == "world" and not cfg.policy.memory:
+        obs = steps[(cfg.player, "obs")].float()
+    else:
+        prev = previous_actions(steps[(cfg.player, "action")], steps["episode"], steps["step"]) if cfg.policy.memory else None
+        obs = policy_inputs(cfg.player, info, kind, prev).float()
     samples = TensorDict(
         {"obs": obs, "target": policy_targets(cfg.player, info, steps[(cfg.player, "heading")], kind),
          "row": row, "step": steps["step"]},
@@ -560,14 +597,14 @@ def mirrored(cfg: DistillConfig, train: TensorDict) -> TensorDict:
     if not cfg.augment_mirror:
         return train
     ref = train.clone()
-    ref["obs"] = train["obs"] * mirror_signs(cfg.player).to(train["obs"])
+    ref["obs"] = train["obs"] * mirror_signs(cfg.player, "los", cfg.policy.memory).to(train["obs"])
     ref["target"] = train["target"] * torch.tensor([1.0, -1.0]).to(train["target"])
     return torch.cat([train, ref])
 
 
 def make_net(cfg: DistillConfig, train_obs: Tensor) -> HeadingPolicy:
     """A fresh policy with input normalisation from the BC training split."""
-    net = HeadingPolicy(feature_dim(cfg.player, cfg.policy.features), cfg.policy).to(cfg.device)
+    net = HeadingPolicy(policy_input_dim(cfg.player, cfg.policy.features, cfg.policy.memory), cfg.policy).to(cfg.device)
     net.set_normalization(*normalization_stats(train_obs))
     return net
 

@@ -27,7 +27,7 @@ from typing import Any
 import torch
 
 from learngame.config import ConfigError, to_dict
-from learngame.policies.features import FEATURE_KINDS, INFO_KEYS, feature_dim, feature_names
+from learngame.policies.features import FEATURE_KINDS, INFO_KEYS, policy_input_dim, policy_input_names
 from learngame.policies.mlp import HeadingPolicy, PolicyConfig, PolicyStrategy
 
 FORMAT = "learngame-policy"
@@ -100,11 +100,16 @@ def make_header(
     if player not in INFO_KEYS:
         raise ValueError(f"save_policy: player must be 'pursuer' or 'evader', got {player!r}")
     cfg = policy_cfg or net.cfg
-    if (tuple(cfg.hidden), cfg.activation, cfg.features) != (tuple(net.cfg.hidden), net.cfg.activation, net.cfg.features):
+    if (tuple(cfg.hidden), cfg.activation, cfg.features, cfg.memory) != (
+        tuple(net.cfg.hidden), net.cfg.activation, net.cfg.features, net.cfg.memory
+    ):
         raise ValueError(f"save_policy: policy_cfg {to_dict(cfg)} does not describe the network {to_dict(net.cfg)}")
-    kind = net.cfg.features
-    if net.in_dim != feature_dim(player, kind):
-        raise ValueError(f"save_policy: a {player} {kind} network needs in_dim={feature_dim(player, kind)}, got {net.in_dim}")
+    kind, memory = net.cfg.features, net.cfg.memory
+    if net.in_dim != policy_input_dim(player, kind, memory):
+        raise ValueError(
+            f"save_policy: a {player} {kind} network (memory={memory}) needs in_dim="
+            f"{policy_input_dim(player, kind, memory)}, got {net.in_dim}"
+        )
     return {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
@@ -117,11 +122,12 @@ def make_header(
             "out_dim": 2,
             "dtype": str(net.obs_mean.dtype).removeprefix("torch."),
             "features": kind,
+            "memory": memory,
         },
         "in_dim": net.in_dim,
         "normalization": {"mean": net.obs_mean.tolist(), "std": net.obs_std.tolist()},
         "info_keys": list(INFO_KEYS[player]),
-        "feature_names": list(feature_names(player, kind)),
+        "feature_names": list(policy_input_names(player, kind, memory)),
         "train_config": _jsonable(train_config, "train_config"),
         "dataset": _jsonable(dataset, "dataset"),
         "metrics": _jsonable(metrics, "metrics"),
@@ -247,15 +253,19 @@ def _build(path: Path, header: dict[str, Any], state: dict[str, torch.Tensor]) -
     kind = arch.get("features", "world")  # headers written before the los features have world ones
     if kind not in FEATURE_KINDS:
         raise CheckpointError(f"{path}: unknown feature kind {kind!r} in header (known: {', '.join(FEATURE_KINDS)})")
-    if header["in_dim"] != feature_dim(player, kind) or list(header["feature_names"]) != list(feature_names(player, kind)):
+    memory = arch.get("memory", False)
+    if not isinstance(memory, bool):
+        raise CheckpointError(f"{path}: architecture memory must be true or false, got {memory!r}")
+    expected_dim, names = policy_input_dim(player, kind, memory), policy_input_names(player, kind, memory)
+    if header["in_dim"] != expected_dim or list(header["feature_names"]) != list(names):
         raise CheckpointError(
-            f"{path}: features do not match this learngame's {player} {kind} features"
-            f" (checkpoint in_dim {header['in_dim']}, expected {feature_dim(player, kind)})"
+            f"{path}: features do not match this learngame's {player} {kind} features (memory={memory})"
+            f" (checkpoint in_dim {header['in_dim']}, expected {expected_dim})"
         )
     if list(header["info_keys"]) != list(INFO_KEYS[player]):
         raise CheckpointError(f"{path}: information-set keys {header['info_keys']} are not the {player}'s")
     try:
-        cfg = PolicyConfig(tuple(arch["hidden"]), arch["activation"], kind)
+        cfg = PolicyConfig(tuple(arch["hidden"]), arch["activation"], kind, memory)
         cfg.validate("architecture")
         net = HeadingPolicy(int(header["in_dim"]), cfg).to(getattr(torch, arch["dtype"]))
     except (ConfigError, TypeError, ValueError) as e:

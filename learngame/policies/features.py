@@ -221,7 +221,44 @@ def features_for(player: str, info: TensorDict, kind: str = "world") -> Tensor:
     return FEATURES_BY_KIND[_check_kind(kind)][_check_player(player)](info)
 
 
-def mirror_signs(player: str, kind: str = "los") -> Tensor:
+MEMORY_FEATURES: tuple[str, ...] = ("prev_heading_1", "prev_heading_2", "no_prev")
+"""Extra input columns of a policy with memory: its own previous command as a unit heading in the policy's
+frame (zeros with ``no_prev = 1`` at an episode's first decision)."""
+
+
+def memory_features(prev_action: Tensor, frame: Tensor | None) -> Tensor:
+    """Columns :data:`MEMORY_FEATURES` ``[..., 3]`` from the previous command ``[..., 2]`` (world axes; NaN
+    rows: none yet). A player knows what he did himself, so this adds no information about the world."""
+    none = torch.isnan(prev_action).any(-1, keepdim=True)
+    h = torch.where(none, torch.zeros_like(prev_action), prev_action)
+    h = h / torch.linalg.vector_norm(h, dim=-1, keepdim=True).clamp_min(1e-12)
+    if frame is not None:
+        h = to_frame(h, frame.to(h))
+    return torch.cat([h, none.to(h.dtype)], -1)
+
+
+def policy_input_names(player: str, kind: str = "world", memory: bool = False) -> tuple[str, ...]:
+    """Input columns of a policy: its ``kind`` features, then :data:`MEMORY_FEATURES` when it has memory."""
+    return feature_names(player, kind) + (MEMORY_FEATURES if memory else ())
+
+
+def policy_input_dim(player: str, kind: str = "world", memory: bool = False) -> int:
+    """``len(policy_input_names(player, kind, memory))``."""
+    return len(policy_input_names(player, kind, memory))
+
+
+def policy_inputs(
+    player: str, info: TensorDict, kind: str = "world", prev_action: Tensor | None = None
+) -> Tensor:
+    """A policy's input ``[..., F (+3)]``: ``kind`` features of ``info``, plus the memory columns of
+    ``prev_action`` (its own previous command, world axes, NaN = none) when that is given."""
+    f = features_for(player, info, kind)
+    if prev_action is None:
+        return f
+    return torch.cat([f, memory_features(prev_action.to(f), policy_frame(player, info, kind))], -1)
+
+
+def mirror_signs(player: str, kind: str = "los", memory: bool = False) -> Tensor:
     """Per-column signs ``[F]`` that reflect ``kind`` features across the line of sight (``y -> -y``).
 
     The game is symmetric under that reflection (dynamics, constraints, relevance; the risk with ``Q``
@@ -229,8 +266,8 @@ def mirror_signs(player: str, kind: str = "los") -> Tensor:
     reflected expert heading ``[h_1, -h_2]`` is again a valid sample. Only defined for ``los`` features."""
     if _check_kind(kind) != "los":
         raise ValueError(f"mirror_signs: reflection needs line-of-sight features, not {kind!r}")
-    names = feature_names(player, kind)
-    return torch.tensor([-1.0 if n.endswith("_los_2") or n == "Q_los_12" else 1.0 for n in names])
+    names = policy_input_names(player, kind, memory)
+    return torch.tensor([-1.0 if n.endswith("_los_2") or n in ("Q_los_12", "prev_heading_2") else 1.0 for n in names])
 
 
 def policy_frame(player: str, info: TensorDict, kind: str = "world") -> Tensor | None:

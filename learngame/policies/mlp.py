@@ -16,7 +16,7 @@ from tensordict.nn import TensorDictModule
 from torch import Tensor, nn
 
 from learngame.config import ConfigError
-from learngame.policies.features import FEATURE_KINDS, feature_dim, features_for, from_frame, policy_frame
+from learngame.policies.features import FEATURE_KINDS, from_frame, policy_frame, policy_input_dim, policy_inputs
 from learngame.strategies.base import Strategy
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {
@@ -44,6 +44,9 @@ class PolicyConfig:
     features: str = "world"
     """Input features and output frame (learngame.policies.features): ``world`` axes or ``los``, the
     player's line-of-sight frame (rotation-equivariant policy: the heading is predicted in that frame)."""
+    memory: bool = False
+    """Also input the player's own previous command (:data:`learngame.policies.features.MEMORY_FEATURES`);
+    the strategy keeps it per episode row, as the RHC experts keep their warm starts."""
 
     def validate(self, prefix: str = "policy") -> None:
         for i, h in enumerate(self.hidden):
@@ -71,7 +74,7 @@ class HeadingPolicy(nn.Module):
         if isinstance(in_dim, bool) or not isinstance(in_dim, int) or in_dim < 1:
             raise ValueError(f"in_dim must be a positive integer, got {in_dim!r}")
         self.in_dim = in_dim
-        self.cfg = PolicyConfig(tuple(int(h) for h in cfg.hidden), cfg.activation, cfg.features)
+        self.cfg = PolicyConfig(tuple(int(h) for h in cfg.hidden), cfg.activation, cfg.features, bool(cfg.memory))
         layers: list[nn.Module] = []
         width = in_dim
         for h in self.cfg.hidden:
@@ -117,6 +120,9 @@ class PolicyStrategy(Strategy):
     ``speed`` is ``info["u_c"]`` for the pursuer and ``info["v_c"]`` for the evader. The features come from
     :mod:`learngame.policies.features`, which read only the player's information set. ``act`` runs without
     autograd unless ``differentiable=True``. The action has the info set's dtype and device.
+
+    A network with ``memory`` also reads the player's previous command: :meth:`act_rows` keeps it per
+    episode row (cleared by :meth:`reset` and at ``t == 0``); :meth:`act_given` takes it explicitly.
     """
 
     def __init__(
@@ -124,26 +130,62 @@ class PolicyStrategy(Strategy):
     ) -> None:
         if player not in ("pursuer", "evader"):
             raise ValueError(f"player must be 'pursuer' or 'evader', got {player!r}")
-        kind = net.cfg.features
-        if net.in_dim != feature_dim(player, kind):
-            raise ValueError(f"{player} {kind} policy needs in_dim={feature_dim(player, kind)}, got a network with {net.in_dim}")
+        kind, memory = net.cfg.features, net.cfg.memory
+        if net.in_dim != policy_input_dim(player, kind, memory):
+            raise ValueError(
+                f"{player} {kind} policy (memory={memory}) needs in_dim={policy_input_dim(player, kind, memory)},"
+                f" got a network with {net.in_dim}"
+            )
         self.net = net
         self.player = player  # type: ignore[misc]  # per-instance: one class serves both players
         self.header = dict(header or {})
         self.differentiable = differentiable
+        self._prev: Tensor | None = None  # previous command per episode row (NaN: none yet)
 
     @property
     def device(self) -> torch.device:
         return self.net.obs_mean.device
 
-    def features(self, info: TensorDict) -> Tensor:
-        """The player's features of ``info`` (see :mod:`learngame.policies.features`)."""
-        return features_for(self.player, info, self.net.cfg.features)
+    @property
+    def uses_memory(self) -> bool:
+        return self.net.cfg.memory
+
+    def features(self, info: TensorDict, prev_action: Tensor | None = None) -> Tensor:
+        """The network's input for ``info`` (see :func:`learngame.policies.features.policy_inputs`)."""
+        if self.uses_memory and prev_action is None:
+            prev_action = torch.full(info["x_p"].shape, torch.nan, dtype=info["x_p"].dtype, device=info["x_p"].device)
+        return policy_inputs(self.player, info, self.net.cfg.features, prev_action if self.uses_memory else None)
+
+    def reset(self, info: TensorDict, mask: Tensor | None = None) -> None:
+        if mask is None or self._prev is None:
+            self._prev = None
+            return
+        self._prev = torch.where(mask.to(self._prev.device).unsqueeze(-1), torch.nan, self._prev)
 
     def act(self, info: TensorDict) -> TensorDict:
+        return self.act_rows(info, None)
+
+    def act_rows(self, info: TensorDict, rows: Tensor | None) -> TensorDict:
+        if not self.uses_memory:
+            return self.act_given(info)
+        x = info["x_p"]
+        n = info.batch_size[0] if rows is None else int(rows.max()) + 1 if rows.numel() else 0
+        if self._prev is None or self._prev.shape[0] < n or (rows is None and self._prev.shape[0] != n):
+            old = self._prev
+            self._prev = torch.full((n, 2), torch.nan, dtype=x.dtype, device=x.device)
+            if old is not None and rows is not None:
+                self._prev[: old.shape[0]] = old.to(self._prev)
+        idx = torch.arange(n, device=x.device) if rows is None else rows.to(x.device)
+        prev = torch.where((info["t"] == 0).unsqueeze(-1), torch.nan, self._prev[idx].to(x))
+        out = self.act_given(info, prev)
+        self._prev = self._prev.index_copy(0, idx, out["action"].detach().to(self._prev))
+        return out
+
+    def act_given(self, info: TensorDict, prev_action: Tensor | None = None) -> TensorDict:
+        """The command for ``info`` given the previous one (``[B, 2]``, NaN rows = none; memory nets only)."""
         speed = info["u_c"] if self.player == "pursuer" else info["v_c"]
         with torch.set_grad_enabled(self.differentiable and torch.is_grad_enabled()):
-            f = self.features(info).to(self.device)
+            f = self.features(info, prev_action).to(self.device)
             heading = self.net(f).to(dtype=speed.dtype, device=speed.device)
             frame = policy_frame(self.player, info, self.net.cfg.features)
             if frame is not None:
@@ -158,4 +200,5 @@ class PolicyStrategy(Strategy):
 
     def __repr__(self) -> str:
         c = self.net.cfg
-        return f"PolicyStrategy(player={self.player!r}, hidden={c.hidden}, activation={c.activation!r}, features={c.features!r})"
+        return (f"PolicyStrategy(player={self.player!r}, hidden={c.hidden}, activation={c.activation!r},"
+                f" features={c.features!r}, memory={c.memory})")
