@@ -521,3 +521,21 @@ def test_memory_pursuer_unchanged_when_only_true_rho_changes():
     both = (a["outcome"] == 0) & (b["outcome"] == 0)  # steps at which both games still run
     assert both.sum() > 50
     assert torch.equal(a["u"][both], b["u"][both])
+
+
+SHIPPED = sorted((Path(__file__).resolve().parents[1] / "checkpoints").glob("*.pt"))
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
+def test_shipped_checkpoints_load_and_act(path):
+    """Every file in checkpoints/ loads safely, states its provenance and plays its player's role."""
+    header = read_header(path)
+    player = header["player"]
+    assert header["dataset"]["expert"]["strategy"] in ("rhc", "deceptive")
+    assert "outcome_agreement" in header["metrics"]
+    pol = load_policy(path)
+    params = _params(8, 11)
+    traj = simulate(params, *((pol, Flee()) if player == "pursuer" else (PurePursuit(), pol)), record_lookahead=False)
+    act = traj["u" if player == "pursuer" else "v"][:, 0]
+    speed = params["u_c" if player == "pursuer" else "v_c"]
+    torch.testing.assert_close(torch.linalg.vector_norm(act, dim=-1), speed)

@@ -10,13 +10,13 @@ policy: {hidden: [256, 256, 256], activation: silu, features: los}
 augment_mirror: true  # reflected copies of the training samples (a symmetry of the game)
 batch_size: 1024
 lr: 0.002
-epochs: 120
-patience: 20
+epochs: 40
+patience: 10
 rollout_batch: 128
 dagger:
   rounds: 1
   episodes: 128
-  epochs: 60
+  epochs: 20
   beta: {kind: exponential, start: 0.5, decay: 0.5}
   max_samples: 1000000
 eval:
