@@ -103,88 +103,74 @@ def from_frame(w: Tensor, e: Tensor) -> Tensor:
     return torch.stack([w[..., 0] * e[..., 0] - w[..., 1] * e[..., 1], w[..., 0] * e[..., 1] + w[..., 1] * e[..., 0]], -1)
 
 
-def pursuer_features(info: TensorDict) -> Tensor:
-    """Pursuer observation ``[..., F_P]`` (columns :data:`PURSUER_FEATURES`) from ``I_P`` only."""
-    info = info.select(*PURSUER_KEYS)
-    x_p, x_e, t, r_o = info["x_p"], info["x_e"], info["t"], info["r_o"]
-    rho_bar, Q, polar = info["rho_bar"], info["Q"], info["polar"]
-    x_w_nom = nominal_obstacle(info["x_w0"], rho_bar, t)
-    dist_e, los_e = _unit(x_e - x_p)
-    dist_w, _ = _unit(x_w_nom - x_p)
-    S_gamma = pursuer_rcs(x_p, x_w_nom, rho_bar, t, r_o, polar).squeeze(-2)  # [..., 2] (q = 1)
-    g_nom = constraint_g(x_p, x_w_nom, r_o)
-    rate = risk_rate(S_gamma.unsqueeze(-2), Q)
-    q = Q.flatten(-2)[..., [0, 1, 3]]  # Q_11, Q_12, Q_22
-    cols = [
-        x_e - x_p, dist_e.unsqueeze(-1), los_e,
-        x_w_nom - x_p, (dist_w - r_o).unsqueeze(-1),
-        rho_bar,
-        torch.stack([t, r_o, info["eps"], info["u_c"], info["v_c"], info["dt"]], dim=-1),
-        q, (q[..., [0, 2]] > 0).to(x_p.dtype), polar.to(x_p.dtype).unsqueeze(-1),
-        S_gamma, torch.stack([g_nom, rate], dim=-1),
-    ]
-    return torch.cat(cols, dim=-1)
-
-
-def pursuer_features_los(info: TensorDict) -> Tensor:
-    """Pursuer observation in his line-of-sight frame (columns :data:`PURSUER_FEATURES_LOS`), from ``I_P``."""
+def _pursuer_columns(info: TensorDict, los: bool) -> Tensor:
+    """Pursuer features from ``I_P`` only, in world axes or (``los``) in his line-of-sight frame."""
     info = info.select(*PURSUER_KEYS)
     x_p, x_e, t, r_o = info["x_p"], info["x_e"], info["t"], info["r_o"]
     rho_bar, Q, polar = info["rho_bar"], info["Q"], info["polar"]
     x_w_nom = nominal_obstacle(info["x_w0"], rho_bar, t)
     dist_e, e = _unit(x_e - x_p)
     dist_w, _ = _unit(x_w_nom - x_p)
-    S_gamma = pursuer_rcs(x_p, x_w_nom, rho_bar, t, r_o, polar).squeeze(-2)
+    S_gamma = pursuer_rcs(x_p, x_w_nom, rho_bar, t, r_o, polar).squeeze(-2)  # [..., 2] (q = 1)
     g_nom = constraint_g(x_p, x_w_nom, r_o)
     rate = risk_rate(S_gamma.unsqueeze(-2), Q)
-    R = torch.stack([e, torch.stack([-e[..., 1], e[..., 0]], -1)], -1)  # columns e, perp(e)
-    cart = ~polar.bool()
-    S_los = torch.where(cart.unsqueeze(-1), to_frame(S_gamma, e), S_gamma)
-    Q_los = torch.where(cart[..., None, None], R.transpose(-1, -2) @ Q @ R, Q)
-    q = Q.flatten(-2)[..., [0, 3]]
-    cols = [
-        dist_e.unsqueeze(-1), to_frame(x_w_nom - x_p, e), (dist_w - r_o).unsqueeze(-1), to_frame(rho_bar, e),
+    mask = (Q.flatten(-2)[..., [0, 3]] > 0).to(x_p.dtype)
+    if los:  # Cartesian sensitivities and Q rotate with the frame; polar ones are rotation invariant
+        cart = ~polar.bool()
+        R = torch.stack([e, torch.stack([-e[..., 1], e[..., 0]], -1)], -1)  # columns e, perp(e)
+        S_gamma = torch.where(cart.unsqueeze(-1), to_frame(S_gamma, e), S_gamma)
+        Q = torch.where(cart[..., None, None], R.transpose(-1, -2) @ Q @ R, Q)
+        head, vec = [dist_e.unsqueeze(-1)], lambda v: to_frame(v, e)
+    else:
+        head, vec = [x_e - x_p, dist_e.unsqueeze(-1), e], lambda v: v
+    cols = head + [
+        vec(x_w_nom - x_p), (dist_w - r_o).unsqueeze(-1), vec(rho_bar),
         torch.stack([t, r_o, info["eps"], info["u_c"], info["v_c"], info["dt"]], dim=-1),
-        Q_los.flatten(-2)[..., [0, 1, 3]], (q > 0).to(x_p.dtype), polar.to(x_p.dtype).unsqueeze(-1),
-        S_los, torch.stack([g_nom, rate], dim=-1),
+        Q.flatten(-2)[..., [0, 1, 3]], mask, polar.to(x_p.dtype).unsqueeze(-1),
+        S_gamma, torch.stack([g_nom, rate], dim=-1),
     ]
     return torch.cat(cols, dim=-1)
 
 
-def evader_features_los(info: TensorDict) -> Tensor:
-    """Evader observation in her line-of-sight frame (columns :data:`EVADER_FEATURES_LOS`), from ``I_E``."""
+def _evader_columns(info: TensorDict, los: bool) -> Tensor:
+    """Evader features from ``I_E`` only, in world axes or (``los``) in her line-of-sight frame."""
     info = info.select(*EVADER_KEYS)
     x_p, x_e, t, r_o = info["x_p"], info["x_e"], info["t"], info["r_o"]
     x_w = true_obstacle(info["x_w0"], info["rho"], t)
     x_w_nom = nominal_obstacle(info["x_w0"], info["rho_bar"], t)
     dist_p, e = _unit(x_p - x_e)
-    cols = [dist_p.unsqueeze(-1)]
+    if los:
+        cols, vec = [dist_p.unsqueeze(-1)], lambda v: to_frame(v, e)
+    else:
+        cols, vec = [x_p - x_e, dist_p.unsqueeze(-1), e], lambda v: v
     for a, b in ((x_w, x_e), (x_w_nom, x_e), (x_w, x_p), (x_w_nom, x_p)):
         d = a - b
-        cols += [to_frame(d, e), (torch.linalg.vector_norm(d, dim=-1) - r_o).unsqueeze(-1)]
+        cols += [vec(d), (torch.linalg.vector_norm(d, dim=-1) - r_o).unsqueeze(-1)]
     cols += [
-        to_frame(info["rho"], e), to_frame(info["rho_bar"], e),
+        vec(info["rho"]), vec(info["rho_bar"]),
         torch.stack([t, r_o, info["eps"], info["u_c"], info["v_c"], info["dt"]], dim=-1),
     ]
     return torch.cat(cols, dim=-1)
+
+
+def pursuer_features(info: TensorDict) -> Tensor:
+    """Pursuer observation ``[..., F_P]`` (columns :data:`PURSUER_FEATURES`) from ``I_P`` only."""
+    return _pursuer_columns(info, los=False)
+
+
+def pursuer_features_los(info: TensorDict) -> Tensor:
+    """Pursuer observation in his line-of-sight frame (columns :data:`PURSUER_FEATURES_LOS`), from ``I_P``."""
+    return _pursuer_columns(info, los=True)
 
 
 def evader_features(info: TensorDict) -> Tensor:
     """Evader observation ``[..., F_E]`` (columns :data:`EVADER_FEATURES`) from ``I_E`` only."""
-    info = info.select(*EVADER_KEYS)
-    x_p, x_e, t, r_o = info["x_p"], info["x_e"], info["t"], info["r_o"]
-    x_w = true_obstacle(info["x_w0"], info["rho"], t)
-    x_w_nom = nominal_obstacle(info["x_w0"], info["rho_bar"], t)
-    dist_p, los_p = _unit(x_p - x_e)
-    cols = [x_p - x_e, dist_p.unsqueeze(-1), los_p]
-    for a, b in ((x_w, x_e), (x_w_nom, x_e), (x_w, x_p), (x_w_nom, x_p)):
-        d = a - b
-        cols += [d, (torch.linalg.vector_norm(d, dim=-1) - r_o).unsqueeze(-1)]
-    cols += [
-        info["rho"], info["rho_bar"],
-        torch.stack([t, r_o, info["eps"], info["u_c"], info["v_c"], info["dt"]], dim=-1),
-    ]
-    return torch.cat(cols, dim=-1)
+    return _evader_columns(info, los=False)
+
+
+def evader_features_los(info: TensorDict) -> Tensor:
+    """Evader observation in her line-of-sight frame (columns :data:`EVADER_FEATURES_LOS`), from ``I_E``."""
+    return _evader_columns(info, los=True)
 
 
 FEATURES: dict[str, Callable[[TensorDict], Tensor]] = {"pursuer": pursuer_features, "evader": evader_features}
