@@ -7,6 +7,7 @@ The tiny config uses pure pursuit as the "expert" and a fleeing evader, so every
 from __future__ import annotations
 
 import csv
+import json
 import math
 from pathlib import Path
 
@@ -280,6 +281,8 @@ def test_tiny_run_directory_and_checkpoints(tiny_runs):
     assert header["player"] == "pursuer"
     assert header["train_config"]["dagger"]["rounds"] == 1
     assert "outcome_agreement" in header["metrics"]
+    meta = json.loads((run / "meta.json").read_text())
+    assert header["dataset"]["git_commit_at_start"] == meta["git_commit"]  # the code that ran, not at save
     strat = load_policy(run / "checkpoints" / "policy.pt", player="pursuer")
     rounds = tiny_runs["a"]["rounds"]
     cfg = load_distill_config(TINY, FAST)

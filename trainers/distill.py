@@ -761,6 +761,7 @@ def distill(cfg: DistillConfig, out: str | Path | None = None, root: str | Path 
             "dagger_episodes_per_round": cfg.dagger.episodes, "rounds_done": r, "samples_train": row["n_train"],
             "samples_val": row["n_val"], "eval_episodes": cfg.eval.episodes, "eval_seed": cfg.eval.seed,
             "expert": to_dict(cfg.expert), "opponent": to_dict(cfg.opponent), "experts_sha256": digest,
+            "git_commit_at_start": run.meta["git_commit"],  # the code that ran (provenance is read at save)
         }
         metrics = dict(row)
         p = save_checkpoint(ckpt_dir / f"round_{r}.pt", net, cfg, dataset, metrics)
