@@ -100,16 +100,13 @@ def make_header(
     if player not in INFO_KEYS:
         raise ValueError(f"save_policy: player must be 'pursuer' or 'evader', got {player!r}")
     cfg = policy_cfg or net.cfg
-    if (tuple(cfg.hidden), cfg.activation, cfg.features, cfg.memory) != (
-        tuple(net.cfg.hidden), net.cfg.activation, net.cfg.features, net.cfg.memory
-    ):
+    if PolicyConfig(tuple(cfg.hidden), cfg.activation, cfg.features, bool(cfg.memory)) != net.cfg:
         raise ValueError(f"save_policy: policy_cfg {to_dict(cfg)} does not describe the network {to_dict(net.cfg)}")
+    try:
+        net.check_player(player)
+    except ValueError as e:
+        raise ValueError(f"save_policy: {e}") from None
     kind, memory = net.cfg.features, net.cfg.memory
-    if net.in_dim != policy_input_dim(player, kind, memory):
-        raise ValueError(
-            f"save_policy: a {player} {kind} network (memory={memory}) needs in_dim="
-            f"{policy_input_dim(player, kind, memory)}, got {net.in_dim}"
-        )
     return {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,

@@ -107,6 +107,13 @@ class HeadingPolicy(nn.Module):
         y = self.raw(features)
         return y / torch.linalg.vector_norm(y, dim=-1, keepdim=True).clamp_min(1e-12)
 
+    def check_player(self, player: str) -> None:
+        """Raise ``ValueError`` unless the input size fits ``player``'s features (kind, memory) of ``cfg``."""
+        kind, memory = self.cfg.features, self.cfg.memory
+        want = policy_input_dim(player, kind, memory)
+        if self.in_dim != want:
+            raise ValueError(f"a {player} {kind} policy (memory={memory}) needs in_dim={want}, got {self.in_dim}")
+
     def as_tensordict_module(self, in_key: str | tuple[str, ...] = "obs", out_key: str | tuple[str, ...] = "heading"):
         """This network as a ``TensorDictModule`` reading ``in_key`` and writing ``out_key``."""
         return TensorDictModule(self, in_keys=[in_key], out_keys=[out_key])
@@ -130,12 +137,7 @@ class PolicyStrategy(Strategy):
     ) -> None:
         if player not in ("pursuer", "evader"):
             raise ValueError(f"player must be 'pursuer' or 'evader', got {player!r}")
-        kind, memory = net.cfg.features, net.cfg.memory
-        if net.in_dim != policy_input_dim(player, kind, memory):
-            raise ValueError(
-                f"{player} {kind} policy (memory={memory}) needs in_dim={policy_input_dim(player, kind, memory)},"
-                f" got a network with {net.in_dim}"
-            )
+        net.check_player(player)
         self.net = net
         self.player = player  # type: ignore[misc]  # per-instance: one class serves both players
         self.header = dict(header or {})
@@ -169,7 +171,10 @@ class PolicyStrategy(Strategy):
         if not self.uses_memory:
             return self.act_given(info)
         x = info["x_p"]
-        n = info.batch_size[0] if rows is None else int(rows.max()) + 1 if rows.numel() else 0
+        if rows is None:
+            n = info.batch_size[0]
+        else:
+            n = int(rows.max()) + 1 if rows.numel() else 0
         if self._prev is None or self._prev.shape[0] < n or (rows is None and self._prev.shape[0] != n):
             old = self._prev
             self._prev = torch.full((n, 2), torch.nan, dtype=x.dtype, device=x.device)
