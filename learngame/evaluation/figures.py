@@ -150,8 +150,8 @@ def tradeoff(result, path: str | Path) -> Path | None:
     for ax, e in zip(axes, evaders):
         for n, labels in enumerate(fams.values()):
             pts = [(lb, result.metric(lb, e)) for lb in labels if result.index(lb, e) is not None]
-            base = result.entries["pursuer"][labels[0]]
-            name = ("informed " if base.informed else "") + Path(base.spec.split(":", 1)[-1]).stem
+            # the family's name: its first entry's label without the "(Q=...)" suffix
+            name = re.sub(r"\s*\(Q=[^)]*\)", "", labels[0]) or labels[0]
             for fixed, style in ((True, "-o"), (False, "D")):  # the Q sweep (a line), the scenario's own Q
                 sel = [(lb, m) for lb, m in pts if (result.entries["pursuer"][lb].config.Q is not None) == fixed]
                 if not sel:
@@ -168,7 +168,9 @@ def tradeoff(result, path: str | Path) -> Path | None:
                     q = _q_value(result.entries["pursuer"][lb])
                     ax.annotate(f"Q={q}" if fixed else "scen. Q", (xi, yi), textcoords="offset points",
                                 xytext=(4, 4), fontsize=7, color=f"C{n}")
-        ax.set_xlim(-0.02, 1.0)
+        his = [result.metric(lb, e)["pursuer_collision_hi"] for labels in fams.values() for lb in labels
+               if result.index(lb, e) is not None]
+        ax.set_xlim(-0.02, min(1.0, max(his, default=1.0) + 0.05))
         ax.set_ylim(0, 1.02)
         ax.set_xlabel("pursuer collision rate (true obstacle)")
         ax.set_ylabel("capture rate")
