@@ -2,7 +2,8 @@
 
 For each player and batch size the two strategies decide on the same information sets (scenarios drawn
 from the default distribution, played forward with the expert so that its warm starts are used as in
-closed loop); the learned policy's time includes building its features from the information set.
+closed loop; the first, cold call is reported apart); the learned policy's time includes building its
+features from the information set.
 Prints one JSON row per measurement and a markdown table with the ratio (target >= 1e4 x).
 
     .venv/bin/python benchmarks/bench_policy.py [--batch 1 1024] [--players pursuer evader]
@@ -92,7 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--players", nargs="+", default=["pursuer", "evader"], choices=["pursuer", "evader"])
     ap.add_argument("--checkpoint-pursuer", metavar="PATH")
     ap.add_argument("--checkpoint-evader", metavar="PATH")
-    ap.add_argument("--expert-calls", type=int, default=2, help="closed-loop expert decisions timed per batch size")
+    ap.add_argument("--expert-calls", type=int, default=10,
+                    help="closed-loop expert decisions timed per batch size (the first is cold: no warm start)")
     ap.add_argument("--min-time", type=float, default=1.0, help="seconds of learned-policy calls per measurement")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, help="torch.set_num_threads (default: torch's choice)")
@@ -118,22 +120,26 @@ def main(argv: list[str] | None = None) -> int:
         for B in args.batch:
             infos, ex_times = _expert_infos(player, B, args.expert_calls, args.seed, args.device)
             pol_s, pol_calls = _time_policy(policy, infos[-1], args.min_time, device)
-            ex_s = sum(ex_times) / len(ex_times)
+            # the first call plans from scratch (t = 0 fans, no warm start); the later ones are closed-loop
+            warm = ex_times[1:] or ex_times
+            ex_s = sum(warm) / len(warm)
             row = {
                 "player": player, "expert": EXPERT_SPEC[player], "policy": ckpt or "untrained (128, 128) tanh",
                 "batch": B, "device": str(device), "threads": torch.get_num_threads(),
                 "expert_s_per_call": ex_s, "expert_first_call_s": ex_times[0], "expert_calls": len(ex_times),
-                "expert_decisions_per_s": B / ex_s,
+                "expert_decisions_per_s": B / ex_s, "expert_first_call_decisions_per_s": B / ex_times[0],
                 "policy_s_per_call": pol_s, "policy_calls": pol_calls, "policy_decisions_per_s": B / pol_s,
-                "ratio": ex_s / pol_s,
+                "ratio": ex_s / pol_s, "ratio_first_call": ex_times[0] / pol_s,
             }
             rows.append(row)
             print(json.dumps(row), flush=True)
-    print("\n| player | expert | batch | expert dec/s | policy dec/s | ratio (policy/expert) |")
-    print("|---|---|---:|---:|---:|---:|")
+    print("\n| player | expert | batch | expert dec/s (closed loop) | expert dec/s (first, cold) | policy dec/s "
+          "| ratio (closed loop) | ratio (cold) |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['player']} | {r['expert']} | {r['batch']} | {r['expert_decisions_per_s']:.3g} | "
-              f"{r['policy_decisions_per_s']:.3g} | {r['ratio']:.3g}x |")
+              f"{r['expert_first_call_decisions_per_s']:.3g} | {r['policy_decisions_per_s']:.3g} | "
+              f"{r['ratio']:.3g}x | {r['ratio_first_call']:.3g}x |")
     if args.out:
         Path(args.out).write_text(json.dumps(rows, indent=2) + "\n")
     return 0
