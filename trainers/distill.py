@@ -364,29 +364,65 @@ def _sample(cfg: DistillConfig, n: int, generator: torch.Generator) -> TensorDic
     return sample_params(cfg.distribution, cfg.scenario, n, generator, cfg.device, dtype_of(cfg.dtype))
 
 
+def relabel_batch(
+    cfg: DistillConfig, round_seed: int, learner: Strategy | None, beta: float, batch: tuple[int, int]
+) -> tuple[TensorDict, Tensor]:
+    """Batch ``j`` of ``n`` relabelled episodes (``batch = (j, n)``), fixed by ``(round_seed, j)`` alone.
+
+    Its scenarios, the mixture's coin flips and torch's global RNG (inside ``fork_rng``) are seeded from
+    :func:`trainers.generate.chunk_seed` of ``(round_seed, j)``, with fresh expert instances, so any process
+    (this one or a Ray worker) returns the same samples. The one function every backend calls per batch.
+    """
+    from trainers.generate import chunk_seed
+
+    j, n = batch
+    seed = chunk_seed(round_seed, j)
+    gen = torch.Generator().manual_seed(seed)
+    with torch.random.fork_rng(devices=[torch.device(cfg.device).index or 0] if "cuda" in cfg.device else []):
+        torch.manual_seed(seed)
+        params = _sample(cfg, n, gen)
+        expert, opponent = build_strategies(cfg)
+        return rollout_relabel(
+            params, cfg.player, expert, opponent, learner, beta, gen, cfg.scenario.event_mode,
+            cfg.policy.features, cfg.policy.memory,
+        )
+
+
 def collect(
     cfg: DistillConfig,
     n_episodes: int,
     generator: torch.Generator,
     learner: Strategy | None = None,
     beta: float = 1.0,
+    backend: Any = None,
 ) -> tuple[TensorDict, dict[str, int]]:
-    """``n_episodes`` relabelled episodes in batches of ``rollout_batch`` (fresh expert instances)."""
-    chunks, outcomes = [], []
-    done = 0
-    it = range(0, n_episodes, cfg.rollout_batch)
+    """``n_episodes`` relabelled episodes in batches of ``rollout_batch`` (fresh expert instances).
+
+    One number drawn from ``generator`` seeds the round; batch ``j`` depends on it and ``j`` alone
+    (:func:`relabel_batch`), so ``backend`` (:class:`learngame.scale.Backend`: local, or one Ray task per
+    batch) changes where the batches run, never the samples.
+    """
+    from functools import partial
+
+    from learngame.scale import run_chunks
+
+    round_seed = int(torch.randint(0, 2**62, (1,), generator=generator))
+    batches = [(j, min(cfg.rollout_batch, n_episodes - s)) for j, s in enumerate(range(0, n_episodes, cfg.rollout_batch))]
+    bar = None
     if cfg.progress:
         from tqdm import tqdm
 
-        it = tqdm(it, desc=f"rollouts beta={beta:.2f}", unit="batch")
-    for s in it:
-        b = min(cfg.rollout_batch, n_episodes - s)
-        params = _sample(cfg, b, generator)
-        expert, opponent = build_strategies(cfg)
-        samples, outcome = rollout_relabel(
-            params, cfg.player, expert, opponent, learner, beta, generator, cfg.scenario.event_mode,
-            cfg.policy.features, cfg.policy.memory,
-        )
+        bar = tqdm(total=len(batches), desc=f"rollouts beta={beta:.2f}", unit="batch")
+    try:
+        results = run_chunks(partial(relabel_batch, cfg, round_seed, learner, beta), batches, backend,
+                             on_result=(lambda *_: bar.update(1)) if bar is not None else None,
+                             label=lambda b: f"relabel batch {b[0]} (beta={beta:.2f})")
+    finally:
+        if bar is not None:
+            bar.close()
+    chunks, outcomes = [], []
+    done = 0
+    for (_, b), (samples, outcome) in zip(batches, results):
         samples["row"] = samples["row"] + done
         chunks.append(samples)
         outcomes.append(outcome)
@@ -551,9 +587,13 @@ def _load_round_data(run: TrainingRun, r: int, data: Aggregate, device: str) -> 
 
 
 def distill(
-    cfg: DistillConfig, out: str | Path | None = None, root: str | Path = "runs", resume: bool = False
+    cfg: DistillConfig, out: str | Path | None = None, root: str | Path = "runs", resume: bool = False,
+    backend: Any = None,
 ) -> dict[str, Any]:
     """Run BC + DAgger as configured; returns a summary (paths, per-round metrics).
+
+    ``backend`` (:class:`learngame.scale.Backend`) runs the rollout-and-relabel batches locally or as Ray
+    tasks; the run's files are the same either way.
 
     ``resume=True`` continues the run in ``out`` from its last completed epoch (or round): the metric files
     and checkpoints end up the same as those of an uninterrupted run.
@@ -612,7 +652,7 @@ def distill(
             beta = 1.0
             if r == 0:
                 if pre_loaded is None:
-                    samples, outcomes = collect(cfg, cfg.bc_episodes, generator)
+                    samples, outcomes = collect(cfg, cfg.bc_episodes, generator, backend=backend)
                     n_eps = cfg.bc_episodes
                 else:
                     samples, n_eps, outcomes = pre_loaded
@@ -620,7 +660,7 @@ def distill(
                 beta = schedule(r - 1)
                 assert net is not None
                 learner = PolicyStrategy(copy.deepcopy(net).eval(), cfg.player)
-                samples, outcomes = collect(cfg, cfg.dagger.episodes, generator, learner, beta)
+                samples, outcomes = collect(cfg, cfg.dagger.episodes, generator, learner, beta, backend)
                 n_eps = cfg.dagger.episodes
             data.add(samples, n_eps, r)
             if r > 0:

@@ -309,14 +309,17 @@ def _strategies(cfg: GenerateConfig, device: str) -> tuple[Any, Any]:
 
 
 def generate(
-    cfg: GenerateConfig, resume: bool = False, max_chunks: int | None = None, shard: tuple[int, int] = (0, 1)
+    cfg: GenerateConfig, resume: bool = False, max_chunks: int | None = None, shard: tuple[int, int] = (0, 1),
+    backend: Any = None,
 ) -> Path:
     """Generate (or, with ``resume``, finish) the dataset of ``cfg`` in ``cfg.out``; returns the folder.
 
     ``max_chunks`` stops after writing that many chunks in this call (as if the run had been killed).
     ``shard = (k, n)`` writes only the chunks ``i`` with ``i % n == k``, so ``n`` processes (started after
     the first one wrote the manifest, each with ``resume=True``) fill one dataset together; the chunks
-    depend on ``(seed, i)`` alone, so the result equals a single-process run.
+    depend on ``(seed, i)`` alone, so the result equals a single-process run. ``backend``
+    (:class:`learngame.scale.Backend`, default local) runs the chunks in this process or as Ray tasks writing
+    into ``cfg.out`` (a folder every Ray node sees); the dataset is the same bit for bit.
     """
     cfg.validate()
     k_shard, n_shard = shard
@@ -324,8 +327,6 @@ def generate(
         raise ValueError(f"shard: expected K/N with 0 <= K < N, got {k_shard}/{n_shard}")
     root = Path(cfg.out)
     device = cfg.resolved_device
-    dtype = dtype_of(cfg.game.dtype)
-    mode = cfg.game.scenario.event_mode
     T = max_steps(scenario_params(cfg.game.scenario, 1))
     _strategies(cfg, device)  # fail on a bad spec before anything is written
     if root.exists() and not root.is_dir():
@@ -335,7 +336,7 @@ def generate(
         todo, repaired = _prepare(cfg, root, T, resume, (k_shard, n_shard))
         if max_chunks is not None:
             todo = todo[: max(0, int(max_chunks))]
-        _run_chunks(cfg, root, todo, T, device, dtype, mode)
+        _run_chunks(cfg, root, todo, T, backend)
         _write_summary(root, cfg, repaired)
     finally:
         lock.release()
@@ -389,43 +390,68 @@ def _prepare(cfg: GenerateConfig, root: Path, T: int, resume: bool, shard: tuple
     return [i for i in range(cfg.n_chunks) if i not in done and mine(i)], repaired
 
 
-def _run_chunks(cfg: GenerateConfig, root: Path, todo: list[int], T: int, device: str, dtype: torch.dtype,
-                mode: str) -> None:
+def generate_chunk(cfg: GenerateConfig, root: Path, i: int, on_step: Any = None) -> dict[str, Any]:
+    """Play and durably write chunk ``i`` of ``cfg``'s dataset under ``root``; returns its ``meta.json`` record.
+
+    Everything depends on ``(seed, i)`` alone (scenarios, torch's global RNG inside ``fork_rng``, fresh
+    strategies), so any process (this one, a ``--shard`` process, a Ray worker) writes the same bytes. This is
+    the one function every backend calls per chunk.
+    """
+    device = cfg.resolved_device
+    dtype = dtype_of(cfg.game.dtype)
+    e0 = i * cfg.batch_size
+    n = min(cfg.batch_size, cfg.episodes - e0)
+    cuda = [torch.device(device).index or 0] if torch.device(device).type == "cuda" else []
+    t0 = time.perf_counter()
+    with torch.random.fork_rng(devices=cuda):
+        torch.manual_seed(chunk_seed(cfg.resolved_seed, i))
+        params = _chunk_params(cfg, i, n, device, dtype)
+        pursuer, evader = _strategies(cfg, device)
+        steps, episodes = rollout_chunk(params, pursuer, evader, cfg.game.scenario.event_mode, cfg.record_lookahead,
+                                        on_step=on_step)
+    steps["episode"] += e0
+    episodes["episode"] += e0
+    wall = time.perf_counter() - t0
+    meta = {
+        "chunk": i, "episodes": [e0, e0 + n], "steps": int(steps.batch_size[0]), "wall_s": wall,
+        "decisions_per_s": 2 * int(steps.batch_size[0]) / max(wall, 1e-9),
+        "outcomes": _outcome_counts(episodes["outcome"]),
+    }
+    try:
+        _write_chunk(root, i, steps, episodes, meta)
+    except OSError as e:  # one line naming the dataset, the file and what survived
+        n_ok = len(completed_chunks(root))
+        raise type(e)(
+            e.errno, f"{e.strerror or e} while writing chunk {i} ({e.filename or 'a file'}); the {n_ok}"
+            " complete chunk(s) are intact: fix the cause and rerun with --resume", str(root),
+        ) from None
+    return meta
+
+
+def _run_chunks(cfg: GenerateConfig, root: Path, todo: list[int], T: int, backend: Any = None) -> None:
+    from functools import partial
+
     from tqdm import tqdm
+
+    from learngame.scale import run_chunks
 
     bar = tqdm(total=len(todo) * T, unit="step", desc=f"generate {root.name}", disable=not cfg.progress,
                dynamic_ncols=True, smoothing=0.1)
-    cuda = [torch.device(device).index or 0] if torch.device(device).type == "cuda" else []
+    local = backend is None or backend.is_local
+
+    def done(i: int, meta: dict[str, Any]) -> None:
+        bar.update(T if not local else T - (bar.n - marks.pop()))
+        bar.set_postfix(chunk=f"{i + 1}/{cfg.n_chunks}", dec_s=f"{meta['decisions_per_s']:.3g}")
+
+    marks: list[int] = []
+
+    def local_chunk(i: int) -> dict[str, Any]:
+        marks.append(bar.n)
+        return generate_chunk(cfg, root, i, on_step=lambda: bar.update(1))
+
     try:
-        for i in todo:
-            e0 = i * cfg.batch_size
-            n = min(cfg.batch_size, cfg.episodes - e0)
-            t0 = time.perf_counter()
-            steps_before = bar.n
-            with torch.random.fork_rng(devices=cuda):
-                torch.manual_seed(chunk_seed(cfg.resolved_seed, i))
-                params = _chunk_params(cfg, i, n, device, dtype)
-                pursuer, evader = _strategies(cfg, device)
-                steps, episodes = rollout_chunk(params, pursuer, evader, mode, cfg.record_lookahead,
-                                                on_step=lambda: bar.update(1))
-            steps["episode"] += e0
-            episodes["episode"] += e0
-            wall = time.perf_counter() - t0
-            meta = {
-                "chunk": i, "episodes": [e0, e0 + n], "steps": int(steps.batch_size[0]), "wall_s": wall,
-                "decisions_per_s": 2 * int(steps.batch_size[0]) / max(wall, 1e-9),
-                "outcomes": _outcome_counts(episodes["outcome"]),
-            }
-            try:
-                _write_chunk(root, i, steps, episodes, meta)
-            except OSError as e:  # one line naming the dataset, the file and what survived
-                n_ok = len(completed_chunks(root))
-                raise type(e)(
-                    e.errno, f"{e.strerror or e} while writing chunk {i} ({e.filename or 'a file'}); the {n_ok}"
-                    " complete chunk(s) are intact: fix the cause and rerun with --resume", str(root),
-                ) from None
-            bar.update(T - (bar.n - steps_before))
-            bar.set_postfix(chunk=f"{i + 1}/{cfg.n_chunks}", dec_s=f"{meta['decisions_per_s']:.3g}")
+        fn = local_chunk if local else partial(generate_chunk, cfg, root)
+        run_chunks(fn, todo, backend, on_result=done, label=lambda i: f"chunk {i} of {root}")
     finally:
         bar.close()
 

@@ -34,6 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                         help="progress bars and per-round lines on stderr (default: the config's progress, "
                         "or on when stderr is a terminal)")
+    from learngame.scale import add_backend_arguments
+
+    add_backend_arguments(parser, "BC/DAgger rollout batches (expert relabelling)")
 
 
 def _fresh_run_path(name: str, root: str | Path = "runs") -> Path:
@@ -82,9 +85,11 @@ def _clean_up_failed(path: Path, top: Path, error: BaseException) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from learngame.evaluate_distill import markdown_table
+    from learngame.scale import backend_from_args
     from trainers.distill import distill, evaluate_checkpoints, load_distill_config
 
     cfg = load_distill_config(args.config, args.overrides)
+    backend = backend_from_args(args)
     if args.progress is not None:
         cfg.progress = args.progress
     elif sys.stderr.isatty():
@@ -104,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else _fresh_run_path(cfg.name)
     top = None if args.resume else _first_missing(out)
     try:
-        summary = distill(cfg, out=out, resume=args.resume)
+        summary = distill(cfg, out=out, resume=args.resume, backend=backend)
     except BaseException as e:
         if top is not None:  # only folders this run created are removed (a resumable run is kept)
             _clean_up_failed(out, top, e)

@@ -34,6 +34,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the per-pairing metrics as one JSON object on stdout")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="tqdm progress bar with ETA on stderr (default: on a terminal)")
+    from learngame.scale import add_backend_arguments
+
+    add_backend_arguments(p, "evaluation groups")
 
 
 def _specs(text: str | None) -> list[str] | None:
@@ -48,6 +51,11 @@ def _specs(text: str | None) -> list[str] | None:
 def run(args: argparse.Namespace) -> int:
     from learngame.evaluation import evaluate, load_suite
     from learngame.runs import _jsonable
+    from learngame.scale import backend_from_args
+
+    backend = backend_from_args(args)
+    if not backend.is_local and args.workers is not None:
+        raise ValueError("--workers: with --backend ray the groups go to Ray's workers; drop --workers")
 
     if args.quick and args.config:
         raise ValueError("--quick: give either --quick or --config")
@@ -59,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         out = f"runs/{suite.name}-{_dt.datetime.now(_dt.timezone.utc).strftime('%Y%m%d-%H%M%S')}"
     progress = args.progress if args.progress is not None else (sys.stderr.isatty() or None)
     res = evaluate(suite, pursuers=_specs(args.pursuers), evaders=_specs(args.evaders), out=out,
-                   progress=progress, workers=args.workers, doc=args.doc)
+                   progress=progress, workers=args.workers, doc=args.doc, backend=backend)
     if args.json:
         print(json.dumps(_jsonable(res.summary())))
         print(f"learngame evaluate: wrote {out}", file=sys.stderr)

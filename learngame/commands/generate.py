@@ -22,9 +22,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, metavar="N", help="torch.set_num_threads(N) for this run (default: learngame --threads, i.e. 1)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="tqdm progress bar with ETA on stderr (default: the config's progress)")
+    from learngame.scale import add_backend_arguments
+
+    add_backend_arguments(p, "chunks")
 
 
 def run(args: argparse.Namespace) -> int:
+    from learngame.scale import backend_from_args
     from trainers.generate import generate, load_generate_config
 
     overrides = list(args.overrides)
@@ -33,6 +37,7 @@ def run(args: argparse.Namespace) -> int:
     if args.progress is not None:
         overrides.append(f"progress={'true' if args.progress else 'false'}")
     cfg = load_generate_config(args.config, overrides)
+    backend = backend_from_args(args)
     if args.threads is not None:
         if args.threads < 1:
             raise ValueError(f"--threads: must be >= 1, got {args.threads}")
@@ -48,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
         k, n = (int(x) for x in args.shard.split("/"))
     except ValueError:
         raise ValueError(f"--shard: expected K/N (e.g. 1/2), got {args.shard!r}") from None
-    root = generate(cfg, resume=args.resume, max_chunks=args.max_chunks, shard=(k, n))
+    root = generate(cfg, resume=args.resume, max_chunks=args.max_chunks, shard=(k, n), backend=backend)
     summary = json.loads((root / "summary.json").read_text())
     print(json.dumps({"out": str(root), **summary}))
     return 0

@@ -167,6 +167,7 @@ def evaluate(
     progress: bool | None = None,
     workers: int | None = None,
     doc: str | Path | None = None,
+    backend: Any = None,
 ) -> EvaluationResult:
     """Play every pursuer entry against every evader entry of the suite on the same episodes; compute metrics.
 
@@ -182,6 +183,7 @@ def evaluate(
         progress: tqdm progress bar (default: the suite's ``progress``).
         workers: processes (default: the suite's ``workers``).
         doc: also write the report as this markdown file, figures copied next to it (needs ``out``).
+        backend: :class:`learngame.scale.Backend`; ``ray`` plays each group as a Ray task (same numbers).
 
     Returns:
         an :class:`EvaluationResult` (``.episodes`` TensorDict ``[P, E]``, ``.metrics`` table, paired analyses).
@@ -213,7 +215,7 @@ def evaluate(
             e.make(cfg)
     pairings = build_pairings(cfg, entries)
     record = cfg.gallery.pairs > 0 and cfg.figures and out is not None
-    played = play_suite(cfg, scen, entries, pairings, record_states=record, progress=cfg.progress)
+    played = play_suite(cfg, scen, entries, pairings, record_states=record, progress=cfg.progress, backend=backend)
     result = analyse(cfg, scen, entries, pairings, played, notes)
     result.t0, result.load = t0, load
     result.meta["git_commit"] = commit

@@ -396,11 +396,14 @@ def _play_group_remote(args: tuple) -> GroupResult:
 
 def play_all(
     cfg: EvalSuiteConfig, scen: Scenarios, entries: dict[str, dict[str, Entry]], pairings: list[Pairing],
-    record_states: bool, progress: bool = False,
+    record_states: bool, progress: bool = False, backend: Any = None,
 ) -> list[GroupResult]:
-    """Every group of :func:`plan_groups`, in this process (``workers = 1``: one bar over all of them) or in
-    ``cfg.workers`` processes (the costliest groups first, each with its own bar)."""
+    """Every group of :func:`plan_groups`, in this process (``workers = 1``: one bar over all of them), in
+    ``cfg.workers`` processes (the costliest groups first, each with its own bar), or with a Ray ``backend``
+    (:class:`learngame.scale.Backend`) one Ray task per group (the same groups, so the same numbers)."""
     groups = plan_groups(pairings, entries)
+    if backend is not None and not backend.is_local:
+        return _play_on(backend, cfg, scen, entries, groups, record_states, progress)
     if cfg.workers <= 1 or len(groups) == 1:
         total = len(pairings) * scen.E * max_steps(scen.params)
         bar = _bar(total, "evaluate") if progress else None
@@ -425,6 +428,37 @@ def play_all(
         raise
     finally:
         pool.join()
+
+
+def _play_group_task(cfg: EvalSuiteConfig, scen: Scenarios, entries: dict[str, dict[str, Entry]],
+                     record_states: bool, group: list[Pairing]) -> GroupResult:
+    return play_group(cfg, scen, entries, group, record_states)
+
+
+def _play_on(backend: Any, cfg: EvalSuiteConfig, scen: Scenarios, entries: dict[str, dict[str, Entry]],
+             groups: list[list[Pairing]], record_states: bool, progress: bool) -> list[GroupResult]:
+    from functools import partial
+
+    from learngame.scale import run_chunks
+
+    order = sorted(range(len(groups)), key=lambda i: -group_cost(groups[i], entries))  # costliest first
+    bar = _bar(len(pairings_of(groups)) * scen.E * max_steps(scen.params), "evaluate (ray)") if progress else None
+    try:
+        res = run_chunks(partial(_play_group_task, cfg, scen, entries, record_states), [groups[i] for i in order],
+                         backend, on_result=lambda g, _: bar.update(len(g) * scen.E * max_steps(scen.params))
+                         if bar is not None else None,
+                         label=lambda g: f"evaluation group of pairings {[p.index for p in g]}")
+    finally:
+        if bar is not None:
+            bar.close()
+    out: list[GroupResult | None] = [None] * len(groups)
+    for i, r in zip(order, res):
+        out[i] = r
+    return out  # type: ignore[return-value]
+
+
+def pairings_of(groups: list[list[Pairing]]) -> list[Pairing]:
+    return [p for g in groups for p in g]
 
 
 def batch1_latency(cfg: EvalSuiteConfig, scen: Scenarios, entry: Entry) -> Latency:
@@ -456,10 +490,10 @@ class Played:
 
 def play_suite(
     cfg: EvalSuiteConfig, scen: Scenarios, entries: dict[str, dict[str, Entry]], pairings: list[Pairing],
-    record_states: bool = False, progress: bool = False,
+    record_states: bool = False, progress: bool = False, backend: Any = None,
 ) -> Played:
     t0 = time.perf_counter()
-    groups = play_all(cfg, scen, entries, pairings, record_states, progress)
+    groups = play_all(cfg, scen, entries, pairings, record_states, progress, backend)
     P, E = len(pairings), scen.E
     fields = {"outcome": torch.long, "t_end": scen.params["t_max"].dtype, "steps": torch.long,
               "clear_p": scen.params["t_max"].dtype, "clear_e": scen.params["t_max"].dtype,
