@@ -19,6 +19,7 @@ import os
 import sys
 
 from learngame.config import ConfigError, one_line
+from learngame.scale import ChunkFailedError  # no Ray import: learngame.scale loads Ray only for --backend ray
 
 # subcommand name -> module under learngame.commands exposing add_arguments(parser) and run(args) -> int
 COMMANDS = {
@@ -101,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     _set_threads(args.global_threads)
     try:
         return int(args._run(args) or 0)
-    except (ConfigError, OSError, ValueError, KeyError) as e:
+    except (ConfigError, OSError, ValueError, KeyError, ChunkFailedError) as e:
         if os.environ.get("LEARNGAME_DEBUG"):
             raise
         print(f"learngame {args.command}: error: {error_line(e)}", file=sys.stderr)

@@ -25,9 +25,10 @@ from learngame.config import ConfigError
 from learngame.scale import Backend, ChunkFailedError
 
 FAULT_ENV = "LEARNGAME_RAY_FAULT"
-"""Fault injection (tests): JSON ``{"label": "chunk 1", "dir": DIR, "times": 1}`` makes the worker running that
-chunk ``os._exit(1)`` on its first ``times`` attempts (attempts are counted in ``DIR``). Read by the driver at
-submit time and handed to the task, so it needs no environment on the workers."""
+"""Fault injection (tests): JSON ``{"label": "chunk 1 of DIR", "dir": DIR, "times": 1}`` makes the worker
+running that chunk ``os._exit(1)`` on its first ``times`` attempts (counted in files under ``dir``); with
+``"hang": S`` it first sleeps ``S`` seconds (a driver can be killed meanwhile). Read by the driver at submit
+time and handed to the task, so it needs no environment on the workers."""
 
 PASS_THROUGH = (ConfigError, OSError, ValueError, KeyError)
 """Exceptions of the chunk function re-raised as they are (the CLI prints them as one line)."""
@@ -66,6 +67,10 @@ def _maybe_die(label: str, fault: str | None) -> None:
     with open(path) as f:
         attempts = len(f.read())
     if attempts <= int(spec.get("times", 1)):
+        if spec.get("hang"):
+            import time
+
+            time.sleep(float(spec["hang"]))
         os._exit(1)  # as if the worker had been killed
 
 
