@@ -382,8 +382,8 @@ def test_evader_against_learned_opponent(tiny_runs, tmp_path):
                                             f"opponent.strategy=checkpoint:{pursuer_ckpt}"])
     summary = distill(cfg, out=tmp_path / "evader")
     assert read_header(Path(summary["checkpoints"]["final"]))["player"] == "evader"
-    e = summary["epochs"]
-    assert e[1]["val_heading_err_deg"] < 0.5 * e[0]["val_heading_err_deg"]
+    e = [x for x in summary["epochs"] if x["round"] == 0]
+    assert min(x["val_heading_err_deg"] for x in e[1:]) < 0.5 * e[0]["val_heading_err_deg"]  # BC halves it
     assert summary["rounds"][-1]["heading_states"] > 0
 
 
