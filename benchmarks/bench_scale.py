@@ -8,10 +8,14 @@ run (which pays numba's cache load and, for Ray, the workers' start and imports;
 - ``ray-1`` / ``ray-2``: ``generate(cfg, backend=ray)`` on a local Ray instance started with ``num_cpus`` 1 /
   2, one task per chunk, one thread per task.
 
+One local Ray instance per worker count; in each, local and Ray runs alternate (so both see the same load).
 Rates are episodes (decisions = 2 x recorded steps) over the wall time of the ``generate`` call, with a 95%
-t-interval of log time over the repetitions (``benchmarks/peers/stats.rate_ci``). Ray's per-chunk overhead
-is ``(wall(ray-1) - wall(local)) / chunks`` (t-interval over the repetitions), and the bare task round trip is timed with
-``--null-tasks`` no-op tasks. Every Ray dataset is checked equal (file hashes) to the local one.
+t-interval of log time over the repetitions (``benchmarks/peers/stats.rate_ci``). "Outside play" is the time
+per chunk not spent playing its games (``workers x wall - sum of the chunks' play times``, from their
+``meta.json``): writing the chunk, plus for Ray scheduling, shipping the config and collecting the result.
+Ray's overhead per chunk = outside play of ray-1 minus that of the local run it alternated with (t-interval
+over the pairs); the bare task round trip is timed with ``--null-tasks`` no-op tasks. Every Ray dataset is
+checked equal (the SHA-256 of every file) to the local one.
 Prints one JSON row per setting, then a markdown table. On a shared machine run it under ``nice``:
 
     nice python benchmarks/bench_scale.py --chunks 8 --batch 8 --reps 3 --set game.scenario.t_max=6
@@ -49,8 +53,8 @@ def _hashes(root: Path) -> dict[int, dict]:
             for i in completed_chunks(root)}
 
 
-def _run(cfg_args: list[str], out: Path, backend: Backend | None) -> tuple[float, int, int]:
-    """One timed generate call: (wall s, episodes, decisions)."""
+def _run(cfg_args: list[str], out: Path, backend: Backend | None) -> dict:
+    """One timed generate call: wall s, episodes, decisions, and the time spent outside the chunks' games."""
     if out.exists():
         shutil.rmtree(out)
     cfg = load_generate_config(REPO / "configs" / "generate.yaml", cfg_args + [f"out={out}"])
@@ -58,23 +62,23 @@ def _run(cfg_args: list[str], out: Path, backend: Backend | None) -> tuple[float
     generate(cfg, backend=backend)
     wall = time.perf_counter() - t0
     summary = json.loads((out / "summary.json").read_text())
-    return wall, int(summary["episodes"]), 2 * int(summary["steps"])
+    # summary["wall_s"] sums the chunks' own play time (meta.json); the rest is writing + scheduling + transfer
+    return {"wall": wall, "episodes": int(summary["episodes"]), "decisions": 2 * int(summary["steps"]),
+            "play_s": float(summary["wall_s"]), "hashes": _hashes(out)}
 
 
-def _setting(name: str, cfg_args: list[str], tmp: Path, reps: int, backend: Backend | None,
-             reference: dict | None) -> dict:
-    cold, _, _ = _run(cfg_args, tmp / f"{name}-warmup", backend)
-    walls, eps, dec = [], 0, 0
-    for r in range(reps):
-        w, eps, dec = _run(cfg_args, tmp / f"{name}-{r}", backend)
-        walls.append(w)
-        print(f"  {name} rep {r}: {w:.2f} s", file=sys.stderr, flush=True)
-    same = None if reference is None else _hashes(tmp / f"{name}-0") == reference
-    ep_rate = rate_ci(walls, per=eps)
-    dec_rate = rate_ci(walls, per=dec)
-    return {"setting": name, "episodes": eps, "decisions": dec, "reps": reps, "wall_s": walls, "cold_s": cold,
+def _row(name: str, runs: list[dict], cold: float, reference: dict | None, workers: int) -> dict:
+    walls = [r["wall"] for r in runs]
+    eps, dec = runs[0]["episodes"], runs[0]["decisions"]
+    ep_rate, dec_rate = rate_ci(walls, per=eps), rate_ci(walls, per=dec)
+    n_chunks = len(runs[0]["hashes"])
+    # time per chunk outside its game: (workers x wall - sum of play times) / chunks
+    outside = [1e3 * (workers * r["wall"] - r["play_s"]) / n_chunks for r in runs]
+    return {"setting": name, "episodes": eps, "decisions": dec, "reps": len(runs), "wall_s": walls, "cold_s": cold,
             "episodes_per_s": ep_rate[0], "episodes_per_s_ci": ep_rate[1:], "decisions_per_s": dec_rate[0],
-            "decisions_per_s_ci": dec_rate[1:], "identical_to_local": same}
+            "decisions_per_s_ci": dec_rate[1:], "outside_play_ms_per_chunk": mean_ci(outside),
+            "outside_play_ms": outside, "play_s": [r["play_s"] for r in runs],
+            "identical_to_local": None if reference is None else all(r["hashes"] == reference for r in runs)}
 
 
 def _null_overhead(n: int, backend: Backend) -> tuple[float, float, float]:
@@ -102,29 +106,38 @@ def main() -> None:
     torch.set_num_threads(1)
     cfg_args = [f"episodes={args.chunks * args.batch}", f"batch_size={args.batch}", "progress=false",
                 *args.overrides]
-    rows = []
     tmp = Path(tempfile.mkdtemp(prefix="bench_scale_"))
+    runs: dict[str, list[dict]] = {"local": [], "ray-1": [], "ray-2": []}
+    cold: dict[str, float] = {}
+    null = None
     try:
-        local = _setting("local", cfg_args, tmp, args.reps, None, None)
-        rows.append(local)
-        reference = _hashes(tmp / "local-0")
-        null = None
-        for n in (1, 2):
+        for n in (1, 2):  # one Ray instance per worker count; local runs alternate with Ray runs in both
             ray.init(num_cpus=n, include_dashboard=False, logging_level="WARNING")
             try:
                 backend = Backend("ray", num_cpus=n)
-                rows.append(_setting(f"ray-{n}", cfg_args, tmp, args.reps, backend, reference))
+                for name, b in (("local", None), (f"ray-{n}", backend)):  # warm-up: numba cache, Ray workers
+                    cold.setdefault(name, _run(cfg_args, tmp / "warmup", b)["wall"])
+                for r in range(args.reps):
+                    for name, b in (("local", None), (f"ray-{n}", backend)):
+                        runs[name].append(_run(cfg_args, tmp / f"{name}-{r}", b))
+                        print(f"  {name} rep {r}: {runs[name][-1]['wall']:.2f} s", file=sys.stderr, flush=True)
                 if n == 1:
                     null = _null_overhead(args.null_tasks, backend)
             finally:
                 ray.shutdown()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    ray1 = rows[1]
-    diff = np.asarray(ray1["wall_s"]) - np.mean(local["wall_s"])
-    over = mean_ci(diff * 1e3 / args.chunks)  # (wall ray-1 - mean wall local) / chunks, ms
+    reference = runs["local"][0]["hashes"]
+    rows = [_row("local", runs["local"], cold["local"], None, 1),
+            _row("ray-1", runs["ray-1"], cold["ray-1"], reference, 1),
+            _row("ray-2", runs["ray-2"], cold["ray-2"], reference, 2)]
+    # Ray's overhead per chunk: ray-1 minus the local run it alternated with, time outside the games
+    pairs = zip(rows[1]["outside_play_ms"], rows[0]["outside_play_ms"][:args.reps])
+    over = mean_ci([a - b for a, b in pairs])
+    loc = rows[0]
     for r in rows:
-        r["speedup_vs_local"] = ratio_ci(local["wall_s"], r["wall_s"])
+        r["speedup_vs_local"] = ratio_ci(loc["wall_s"], r["wall_s"])
+        r["play_s_per_chunk"] = float(np.mean(r["play_s"])) / args.chunks
     extra = {"ray_overhead_per_chunk_ms": over, "ray_null_task_ms": null, "chunks": args.chunks, "batch": args.batch,
              "overrides": args.overrides, "load_average": os.getloadavg(), "cpus": os.cpu_count(),
              "torch": torch.__version__, "ray": ray.__version__}
@@ -133,12 +146,14 @@ def main() -> None:
     if args.json:
         args.json.write_text(json.dumps({"rows": rows, **extra}, indent=2) + "\n")
     print()
-    print("| setting | episodes/s | decisions/s | speed-up vs local | cold start (s) | identical to local |")
-    print("|---|---|---|---|---|---|")
+    print("| setting | reps | episodes/s | decisions/s | speed-up vs local | play s/chunk | outside play ms/chunk |"
+          " first run (s) | identical to local |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['setting']} | {fmt((r['episodes_per_s'], *r['episodes_per_s_ci']))} | "
+        print(f"| {r['setting']} | {r['reps']} | {fmt((r['episodes_per_s'], *r['episodes_per_s_ci']))} | "
               f"{fmt((r['decisions_per_s'], *r['decisions_per_s_ci']))} | {fmt(r['speedup_vs_local'])} | "
-              f"{r['cold_s']:.1f} | {r['identical_to_local'] if r['identical_to_local'] is not None else '(reference)'} |")
+              f"{r['play_s_per_chunk']:.3g} | {fmt(r['outside_play_ms_per_chunk'])} | {r['cold_s']:.1f} | "
+              f"{r['identical_to_local'] if r['identical_to_local'] is not None else '(reference)'} |")
     print(f"\nRay overhead per chunk (ray-1 vs local): {fmt(over)} ms; bare no-op task round trip: "
           f"{fmt(null) if null else 'n/a'} ms; {args.chunks} chunks x {args.batch} episodes, {args.overrides}; "
           f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
