@@ -195,3 +195,20 @@ def test_backend_ray_without_ray_installed_fails_with_one_line(tmp_path, monkeyp
     assert not (tmp_path / "d").exists() and not (tmp_path / "r").exists()  # nothing started
     assert cli_main(["generate", "--config", str(CONFIG), "--ray-num-cpus", "2", "--out", str(tmp_path / "d")]) == 2
     assert "only with --backend ray" in capsys.readouterr().err
+
+
+def _threads(_: int) -> tuple[int, int]:
+    import numba
+
+    return torch.get_num_threads(), numba.get_num_threads()
+
+
+def test_each_task_runs_with_the_threads_of_its_cpus(ray_backend):
+    import ray
+
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # workers cannot import this test module
+    try:
+        assert run_chunks(_threads, [0, 1], ray_backend) == [(1, 1), (1, 1)]
+        assert run_chunks(_threads, [0], Backend("ray", cpus_per_task=2)) == [(2, 2)]  # reused workers follow too
+    finally:
+        ray.cloudpickle.unregister_pickle_by_value(sys.modules[__name__])

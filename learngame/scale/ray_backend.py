@@ -46,13 +46,19 @@ def ensure_ray(backend: Backend) -> None:
 
 
 def _set_threads(n: int) -> None:
-    """One worker, ``n`` CPUs: torch's intra-op pool and the library's loops get exactly ``n`` threads."""
+    """One worker, ``n`` CPUs: torch's intra-op pool, the library's loops and numba get exactly ``n`` threads."""
     import torch
 
     from learngame.threads import set_loop_threads
 
     torch.set_num_threads(n)
     set_loop_threads(n)
+    try:  # the experts' numba kernels are serial today; keep it so if one ever uses prange
+        import numba
+
+        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+    except ImportError:  # pragma: no cover - numba is a dependency
+        pass
 
 
 def _maybe_die(label: str, fault: str | None) -> None:
