@@ -450,7 +450,7 @@ def _run_chunks(cfg: GenerateConfig, root: Path, todo: list[int], T: int, backen
         return generate_chunk(cfg, root, i, on_step=lambda: bar.update(1))
 
     try:
-        fn = local_chunk if local else partial(generate_chunk, cfg, root)
+        fn = local_chunk if local else partial(generate_chunk, cfg, root.resolve())
         run_chunks(fn, todo, backend, on_result=done, label=lambda i: f"chunk {i} of {root}")
     finally:
         bar.close()

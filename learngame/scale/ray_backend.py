@@ -81,8 +81,10 @@ def _maybe_die(label: str, fault: str | None) -> None:
 
 
 @ray.remote
-def _run_one(fn: Callable[[Any], Any], item: Any, label: str, threads: int, fault: str | None) -> Any:
+def _run_one(fn: Callable[[Any], Any], item: Any, label: str, threads: int, fault: str | None, cwd: str) -> Any:
     _set_threads(threads)
+    if os.path.isdir(cwd):  # relative paths (--out, checkpoint:PATH) mean what they meant to the driver,
+        os.chdir(cwd)  # on every node that mounts the driver's working directory at the same path
     _maybe_die(label, fault)
     return fn(item)
 
@@ -98,7 +100,8 @@ def run_ray(
     fn_ref = ray.put(fn)  # shipped to the object store once, not once per task
     fault = os.environ.get(FAULT_ENV)
     task = _run_one.options(num_cpus=backend.cpus_per_task, max_retries=backend.max_retries, retry_exceptions=False)
-    refs = {task.remote(fn_ref, item, label(item), backend.cpus_per_task, fault): k for k, item in enumerate(items)}
+    cwd = os.getcwd()
+    refs = {task.remote(fn_ref, item, label(item), backend.cpus_per_task, fault, cwd): k for k, item in enumerate(items)}
     results: dict[int, Any] = {}
     pending = list(refs)
     try:
