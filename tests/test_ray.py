@@ -171,14 +171,22 @@ def test_distill_relabelling_on_ray_equals_local(ray_backend):
     assert int(runs["ray"][0]["row"].max()) == 9  # every episode, rows numbered across batches
 
 
-def test_evaluate_on_ray_equals_local(ray_backend):
+def test_evaluate_on_ray_equals_local(ray_backend, monkeypatch):
+    import learngame.evaluation.suite as suite_mod
     from learngame.evaluation import evaluate, load_suite
 
+    # price flee like a planner, so the pairings split into several groups (= several Ray tasks); planned
+    # in the driver, so the workers need not see this
+    monkeypatch.setitem(suite_mod.COST, ("evader", "flee"), 0.5)
+    n_groups = []
+    real_plan = suite_mod.plan_groups
+    monkeypatch.setattr(suite_mod, "plan_groups", lambda *a: n_groups.append(len(g := real_plan(*a))) or g)
     suite = load_suite("quick", ["scenarios.sampled=2", "monte_carlo.K=1", "latency.decisions=0", "bootstrap=100"])
     kw = {"pursuers": ["pure_pursuit", "ckpt=checkpoint:checkpoints/pursuer_risk_dagger.pt"],
           "evaders": ["flee", "checkpoint:checkpoints/evader_eo_dagger.pt"]}
     a = evaluate(suite, **kw)
     b = evaluate(suite, **kw, backend=ray_backend)
+    assert n_groups == [2, 2]
     _assert_same(a.episodes, b.episodes)
     assert [m["capture_rate"] for m in a.metrics] == [m["capture_rate"] for m in b.metrics]
 
