@@ -141,7 +141,8 @@ def test_diagnostics_are_honest():
     assert float(capped.converged.double().mean()) < float(res.converged.double().mean())
 
 
-def test_the_torch_iteration_is_one_graph():
+@pytest.mark.parametrize("method", ["trust_region", "line_search"])
+def test_the_torch_iteration_is_one_graph(method):
     """fullgraph tracing (no graph break: no host sync, no data-dependent control flow in the iteration);
     the traced iteration computes what the eager one does."""
     prob, base = random_inner_problems("P_r_cartesian", 3, N=4, seed=5)
@@ -153,10 +154,12 @@ def test_the_torch_iteration_is_one_graph():
          "prev_viol": torch.full((M,), math.inf, dtype=D), "omega": torch.full((M,), 1e-2, dtype=D),
          "stall": torch.zeros(M, dtype=torch.long), "iters": torch.zeros(M, dtype=torch.long),
          "converged": torch.zeros(M, dtype=torch.bool), "stalled": torch.zeros(M, dtype=torch.bool),
-         "active": torch.ones(M, dtype=torch.bool), "pruned": torch.zeros(M, dtype=torch.bool)}
-    args = (big.spec, big.tensors(), big.r2 + 1e-7, S, 1.5e-7, 1e-10, 1.0, 1e9)
-    eager = _iteration_fn(big.spec, False, torch.device("cpu"))(*args)
-    traced = _iteration_fn(big.spec, True, torch.device("cpu"), backend="aot_eager")(*args)
+         "active": torch.ones(M, dtype=torch.bool), "pruned": torch.zeros(M, dtype=torch.bool),
+         "radius": torch.ones(M, dtype=D)}
+    extra = (3.0, 1e9, 0.1) if method == "trust_region" else (1.0, 1e9)
+    args = (big.spec, big.tensors(), big.r2 + 1e-7, S, 1.5e-7, 1e-10, *extra)
+    eager = _iteration_fn(big.spec, False, torch.device("cpu"), method=method)(*args)
+    traced = _iteration_fn(big.spec, True, torch.device("cpu"), backend="aot_eager", method=method)(*args)
     for k in eager:
         torch.testing.assert_close(traced[k], eager[k], rtol=1e-12, atol=1e-12)
 

@@ -11,13 +11,33 @@ removes is the per-sweep Python: at batch 1 a decision costs a fraction of a mil
 from __future__ import annotations
 
 import math
+import os
+from pathlib import Path
 
 import numpy as np
 from numba import njit
 
+from learngame.experts import cpu_kernels
 from learngame.experts.cpu_kernels import EVADER, PURSUER, _relevance, multistart
 
 LEAN_CLEARANCE = 0.25  # = gauss_seidel.LEAN_CLEARANCE
+
+
+def _drop_stale_cache() -> None:
+    """numba's on-disk cache of this module's functions is keyed on THIS file only, yet they inline the
+    kernels of :mod:`learngame.experts.cpu_kernels`: after an edit (or a pull) of that file the cached
+    ``solve_game`` would still run the old inner solver. Drop cache entries older than the kernels' source."""
+    cache = Path(__file__).with_name("__pycache__")
+    try:
+        newest = os.stat(cpu_kernels.__file__).st_mtime
+        stale = [f for f in cache.glob(f"{Path(__file__).stem}.*.nb[ic]") if f.stat().st_mtime < newest]
+        for f in stale:
+            f.unlink()
+    except OSError:  # read-only install or a concurrent cleanup: numba recompiles or uses what is there
+        pass
+
+
+_drop_stale_cache()
 
 
 @njit(cache=True, error_model="numpy")

@@ -379,6 +379,76 @@ def _modified_newton(grad, hess, step, ncv, Lm, d, craw, s, s_work):
 
 
 @njit(cache=True, error_model="numpy")
+def _to_boundary(p, d, delta):
+    """``tau >= 0`` with ``|p + tau d| = delta`` (``|p| <= delta``)."""
+    pd, dd, pp = 0.0, 0.0, 0.0
+    for i in range(p.shape[0]):
+        pd += p[i] * d[i]
+        dd += d[i] * d[i]
+        pp += p[i] * p[i]
+    if dd <= 0.0:
+        return 0.0
+    return (-pd + math.sqrt(max(pd * pd + dd * (delta * delta - pp), 0.0))) / dd
+
+
+@njit(cache=True, error_model="numpy")
+def _steihaug(grad, hess, delta, p, r, d, Bd):
+    """Steihaug-Toint truncated CG for ``min g^T p + p^T H p / 2``, ``|p|_2 <= delta`` (Nocedal & Wright,
+    Alg. 7.2; ``learngame.experts.linalg.steihaug``): ``p`` in place; returns ``p^T H p``."""
+    N = grad.shape[0]
+    rr = 0.0
+    for i in range(N):
+        p[i] = 0.0
+        r[i] = grad[i]
+        d[i] = -grad[i]
+        rr += grad[i] * grad[i]
+    gn = math.sqrt(rr)
+    eps = gn * min(0.5, math.sqrt(gn))
+    if gn <= 0.0:
+        return 0.0
+    for _ in range(N):
+        dBd = 0.0
+        for i in range(N):
+            v = 0.0
+            for j in range(N):
+                v += hess[i, j] * d[j]
+            Bd[i] = v
+            dBd += d[i] * v
+        if dBd <= 0.0:
+            tau = _to_boundary(p, d, delta)
+            for i in range(N):
+                p[i] += tau * d[i]
+            break
+        alpha = rr / dBd
+        pn2 = 0.0
+        for i in range(N):
+            pn2 += (p[i] + alpha * d[i]) ** 2
+        if pn2 >= delta * delta:
+            tau = _to_boundary(p, d, delta)
+            for i in range(N):
+                p[i] += tau * d[i]
+            break
+        rn = 0.0
+        for i in range(N):
+            p[i] += alpha * d[i]
+            r[i] += alpha * Bd[i]
+            rn += r[i] * r[i]
+        if math.sqrt(rn) < eps:
+            break
+        beta = rn / rr
+        rr = rn
+        for i in range(N):
+            d[i] = -r[i] + beta * d[i]
+    pHp = 0.0
+    for i in range(N):
+        v = 0.0
+        for j in range(N):
+            v += hess[i, j] * p[j]
+        pHp += p[i] * v
+    return pHp
+
+
+@njit(cache=True, error_model="numpy")
 def _wrapdist(t1, t2):
     m = 0.0
     for i in range(t1.shape[0]):
@@ -398,6 +468,8 @@ def _solve_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao,
     R, N = theta.shape
     prev_viol = np.full(R, np.inf)
     stall = np.zeros(R, np.int64)
+    method, delta_max, delta_reset, shrink = int(opt[9]), opt[11], opt[12], opt[13]
+    radius = np.full(R, opt[10])
     X = np.empty((N, 2))
     xh = np.empty((N, 2))
     grad = np.empty(N)
@@ -428,7 +500,16 @@ def _solve_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao,
         out_stall[r] = False
         out_active[r] = not out_pruned[r]
     for it in range(-1, max_iter):
-        if it >= 0:
+        if it >= 0 and method == 1:
+            if (it + 1) % check_every != 0 and it + 1 < max_iter:
+                continue
+            # rows are independent between checks: each runs the iterations since the last check at once
+            n_it = (it + 1) - ((it + 1 - 1) // check_every) * check_every if (it + 1) % check_every else check_every
+            _tr_iterate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, r2t, theta,
+                             lam, mu, omega, prev_viol, stall, radius, gtol, feas, mu_max, delta_max, delta_reset,
+                             shrink, n_it, out_iters, out_conv, out_stall, out_active, X, xh, grad, hess, GX, HX, Grev, Hrev,
+                             c, cp, W, cvec, step, ncv, Lm, Cw, dpiv, craw, sw, cand, best, lam_new)
+        elif it >= 0:
             _iterate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, r2t, theta, lam,
                           mu, omega, prev_viol, stall, gtol, feas, mu_max, step_cap, out_iters, out_conv, out_stall,
                           out_active, X, xh, grad, hess, GX, HX, Grev, Hrev, c, cp, W, cvec, step, ncv, Lm, Cw,
@@ -549,6 +630,124 @@ def _iterate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, a
         out_active[r] = not done
 
 
+TR_ETA, TR_LOW, TR_HIGH, TR_MIN, TR_FMIN = 0.05, 0.25, 0.75, 1e-9, 0.0625  # = solver._TR
+
+
+@njit(cache=True, error_model="numpy")
+def _tr_iterate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, r2t, theta, lam,
+                     mu, omega, prev_viol, stall, radius, gtol, feas, mu_max, delta_max, delta_reset, shrink, n_it, out_iters,
+                     out_conv, out_stall, out_active, X, xh, grad, hess, GX, HX, Grev, Hrev, c, cp, W, cvec, step,
+                     ncv, Lm, Cw, dpiv, craw, sw, cand, best, lam_new):
+    """``n_it`` trust-region iterations of every active row (``learngame.experts.solver._tr_iteration``); a
+    rejected step leaves the point and multipliers unchanged, so its derivatives are reused."""
+    R, N = theta.shape
+    for r in range(R):
+        q = inst[r]
+        th = theta[r]
+        lm = lam[r]
+        fresh = False
+        L0, sc, gmax, near, has_nc = 0.0, 1.0, 0.0, False, False
+        for _ in range(n_it):
+            if not out_active[r]:
+                break
+            if not fresh:
+                L0 = _derivs(kind, risk, rid, x0[q], a[q], w[q], tgt[q], P[q], r_o[q], xp0[q], b[q], w_end[q],
+                             ao[q], ad[q], sm[r], pps[r], r2t[q], lm, mu[r], th, X, grad, hess, GX, HX, Grev, Hrev,
+                             c, cp, W, cvec)
+                for i in range(N):
+                    for j in range(i):
+                        h = 0.5 * (hess[i, j] + hess[j, i])
+                        hess[i, j] = h
+                        hess[j, i] = h
+                sc = 1.0 + abs(L0)
+                gmax = 0.0
+                for j in range(N):
+                    gmax = max(gmax, abs(grad[j]))
+                near = gmax <= omega[r] * sc
+                has_nc = False
+                if near:  # certify: no negative curvature left (else leave the saddle along it)
+                    _modified_newton(grad, hess, step, ncv, Lm, dpiv, craw, sw, Cw)
+                    for j in range(N):
+                        if ncv[j] != 0.0:
+                            has_nc = True
+                fresh = True
+            delta = radius[r]
+            convex = not has_nc
+            inner_first = near and convex
+            ok = False
+            Lc = L0
+            if not inner_first:
+                pHp = _steihaug(grad, hess, delta, best, step, cand, sw)
+                gp = 0.0
+                for j in range(N):
+                    gp += grad[j] * best[j]
+                if has_nc:  # at a saddle: the negative-curvature move when the model prefers it
+                    gq, qHq = 0.0, 0.0
+                    for j in range(N):
+                        gq += grad[j] * delta * ncv[j]
+                    for i in range(N):
+                        v = 0.0
+                        for j in range(N):
+                            v += hess[i, j] * ncv[j]
+                        qHq += ncv[i] * v
+                    qHq *= delta * delta
+                    if gq + 0.5 * qHq < gp + 0.5 * pHp:
+                        gp, pHp = gq, qHq
+                        for j in range(N):
+                            best[j] = delta * ncv[j]
+                pn = 0.0
+                for j in range(N):
+                    cand[j] = th[j] + best[j]
+                    pn += best[j] * best[j]
+                pn = math.sqrt(pn)
+                pred = -(gp + 0.5 * pHp)
+                Lc = _al_value(kind, risk, rid, x0[q], a[q], w[q], tgt[q], P[q], r_o[q], xp0[q], b[q], w_end[q],
+                               ao[q], ad[q], sm[r], pps[r], r2t[q], lm, mu[r], cand, X, xh)
+                rho = (L0 - Lc) / max(pred, 1e-300)
+                ok = math.isfinite(Lc) and Lc < L0 and rho >= TR_ETA
+                if not (math.isfinite(Lc) and rho >= TR_LOW):
+                    # the minimiser of the quadratic through L0, the slope gp and Lc, in [1/16, shrink]
+                    curv = Lc - L0 - gp
+                    fac = -gp / (2.0 * curv) if (math.isfinite(Lc) and curv > 0.0) else TR_FMIN
+                    delta = min(max(fac, TR_FMIN), shrink) * pn
+                elif rho > TR_HIGH and pn >= 0.99 * delta:
+                    delta = min(2.0 * delta, delta_max)
+            tight = (gmax <= gtol * sc) and convex
+            tiny = ok and (L0 - Lc <= 1e-7 * sc)
+            stall[r] = stall[r] + 1 if tiny else 0
+            no_progress = (not inner_first) and ((not ok and delta < TR_MIN) or stall[r] >= 3)
+            inner_done = inner_first or no_progress
+            if ok and not inner_done:
+                for j in range(N):
+                    th[j] = cand[j]
+                fresh = False
+            viol = 0.0
+            comp = 0.0
+            for i in range(N):
+                viol = max(viol, cvec[i])
+                lam_new[i] = max(lm[i] + mu[r] * cvec[i], 0.0)
+                comp = max(comp, lam_new[i] * abs(cvec[i]))
+            kkt_rest = (viol <= feas) and (comp <= 10 * gtol * sc)
+            done_kkt = tight and kkt_rest
+            done_stall = no_progress and kkt_rest and not tight
+            done = done_kkt or done_stall
+            if inner_done and not done:
+                for i in range(N):
+                    lm[i] = lam_new[i]
+                if viol > 0.25 * prev_viol[r]:
+                    mu[r] = min(mu[r] * 10.0, mu_max)
+                prev_viol[r] = viol
+                omega[r] = max(omega[r] * 0.1, gtol)
+                stall[r] = 0
+                delta = max(delta, delta_reset)
+                fresh = False
+            radius[r] = delta
+            out_iters[r] += 1
+            out_conv[r] = done_kkt
+            out_stall[r] = done_stall
+            out_active[r] = not done
+
+
 @njit(cache=True, error_model="numpy")
 def _evaluate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, r2, theta,
                    out_exact, out_smooth, out_viol, out_kink, out_chase):
@@ -623,8 +822,8 @@ def multistart(kind, risk, rid, idx, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, a
                lam0, mu0, warm_omega, viol_tol, opt, SMOOTH_STAGES, PP_STAGES, out_theta, out_lam, out_mu, out_smooth, out_viol, out_iters,
                out_conv, out_stall, out_capped, out_pruned, out_feas):
     """``learngame.experts.solver.solve_multistart`` for the instances ``idx`` (rows of the data arrays):
-    ``starts [M, K, N]`` with ``mask [M, K]`` (absent starts), warm ``lam0 [M, N]`` / ``mu0 [M]`` (``mu0 <= 0``:
-    cold); the smoothing continuation, then per instance the best feasible start by the EXACT objective.
+    ``starts [M, K, N]`` with ``mask [M, K]`` (absent starts), warm ``lam0 [M, N]`` / ``mu0 [M]`` for the first
+    start (``mu0 <= 0``: cold; the other starts are always cold); the smoothing continuation, then per instance the best feasible start by the EXACT objective.
     ``SMOOTH_STAGES, PP_STAGES``: the smoothing schedule (``solver.SMOOTHING``, ``solver.PP_SMOOTHING``).
     Results go to the ``out_*`` arrays (one row per instance)."""
     M, K, N = starts.shape
@@ -640,8 +839,8 @@ def multistart(kind, risk, rid, idx, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, a
     pruned = np.zeros(R, np.bool_)
     gtol = opt[1]
     for m in range(M):
-        warm = mu0[m] > 0
         for k in range(K):
+            warm = mu0[m] > 0 and k == 0  # the warm plan; the other starts are new and start cold
             r = m * K + k
             inst[r] = idx[m]
             pruned[r] = not mask[m, k]

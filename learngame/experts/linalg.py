@@ -110,3 +110,48 @@ def modified_newton(grad: Tensor, hess: Tensor, rel_floor: float = 1e-8) -> tupl
     use = neg & (curv < -delta * nrm * nrm)
     ncv = torch.where(use.unsqueeze(-1), downhill.unsqueeze(-1) * sv, torch.zeros_like(sv))
     return step, ncv
+
+
+def _to_boundary(p: Tensor, d: Tensor, delta: Tensor) -> Tensor:
+    """``tau >= 0`` with ``|p + tau d| = delta`` for ``|p| <= delta`` (zero where ``d = 0``)."""
+    pd, dd, pp = (p * d).sum(-1), (d * d).sum(-1), (p * p).sum(-1)
+    root = torch.sqrt(torch.clamp(pd * pd + dd * (delta * delta - pp), min=0.0))
+    return torch.where(dd > 0, (root - pd) / torch.where(dd > 0, dd, torch.ones_like(dd)), torch.zeros_like(dd))
+
+
+def steihaug(grad: Tensor, hess: Tensor, delta: Tensor) -> tuple[Tensor, Tensor]:
+    """Steihaug-Toint truncated conjugate gradients for the trust-region subproblem
+    ``min g^T p + p^T H p / 2`` s.t. ``|p|_2 <= delta`` (Nocedal & Wright, *Numerical Optimization*, 2nd ed.,
+    Alg. 7.2), batched with masks: at most ``N`` CG steps, stopping at the boundary, on negative curvature
+    (followed to the boundary) or at the residual ``|r| < |g| min(1/2, sqrt|g|)`` (superlinear near a
+    solution). ``hess`` must be symmetric. Returns ``(p [M, N], p^T H p [M])``."""
+    N = grad.shape[-1]
+    p = torch.zeros_like(grad)
+    r = grad.clone()
+    d = -grad
+    rr = (grad * grad).sum(-1)
+    gn = torch.sqrt(rr)
+    eps = gn * torch.clamp(torch.sqrt(gn), max=0.5)
+    live = gn > 0
+    d2 = delta * delta
+    for _ in range(N):
+        Bd = (hess @ d.unsqueeze(-1)).squeeze(-1)
+        dBd = (d * Bd).sum(-1)
+        negc = dBd <= 0
+        alpha = rr / torch.where(negc, torch.ones_like(dBd), dBd)
+        pn = p + alpha.unsqueeze(-1) * d
+        out = ~negc & ((pn * pn).sum(-1) >= d2)
+        hit = live & (negc | out)
+        step = live & ~hit
+        tau = _to_boundary(p, d, delta)
+        p = torch.where(hit.unsqueeze(-1), p + tau.unsqueeze(-1) * d, torch.where(step.unsqueeze(-1), pn, p))
+        r_new = r + alpha.unsqueeze(-1) * Bd
+        rn = (r_new * r_new).sum(-1)
+        cont = step & ~(torch.sqrt(rn) < eps)
+        beta = rn / torch.where(rr > 0, rr, torch.ones_like(rr))
+        d = torch.where(cont.unsqueeze(-1), -r_new + beta.unsqueeze(-1) * d, d)
+        r = torch.where(cont.unsqueeze(-1), r_new, r)
+        rr = torch.where(cont, rn, rr)
+        live = cont
+    pHp = (p * (hess @ p.unsqueeze(-1)).squeeze(-1)).sum(-1)
+    return p, pHp

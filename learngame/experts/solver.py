@@ -48,11 +48,17 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from learngame.experts.linalg import modified_newton
+from learngame.experts.linalg import modified_newton, steihaug
 from learngame.experts.problems import HorizonProblem, ProblemSpec, constraints, derivs, positions, value
 
 _ALPHAS = (1.0, 0.5, 0.25, 0.1, 0.03, 0.01, 1e-3)
 _NC = (0.5, 0.15, 0.05)
+_METHODS = {"line_search": 0, "trust_region": 1}
+_TR = (0.05, 0.25, 0.75, 1e-9, 0.0625)
+"""Trust region ``(eta, low, high, r_min, f_min)``: accept a step at ``rho >= eta``; below ``rho = low`` shrink the
+radius to ``f |p|``, ``f`` the minimiser of the quadratic through ``L_A(0)``, the slope and ``L_A(p)``, clamped to
+``[f_min, SolverOptions.tr_shrink]``; double it above ``high`` on the boundary; a radius below ``r_min`` with no
+acceptable step is a stall (= ``cpu_kernels.TR_ETA, TR_LOW, TR_HIGH, TR_MIN, TR_FMIN``)."""
 
 
 @dataclass
@@ -89,6 +95,17 @@ class SolverOptions:
     warm_omega: float = 1e-4
     """Initial inner tolerance when multipliers are warm-started (``lam0`` given): the schedule
     ``1e-2 -> gtol`` need not be run again for a problem that is close to the one solved before."""
+    method: str = "trust_region"
+    """Globalisation of the Newton iteration: ``trust_region`` (Steihaug-Toint CG on the exact Hessian, one trial
+    point per iteration, ratio test) or ``line_search`` (modified-Cholesky step, batched Armijo ladder)."""
+    tr_radius0: float = 1.0
+    """Initial trust radius (radians, Euclidean norm over the horizon)."""
+    tr_radius_max: float = 3.0
+    """Largest trust radius."""
+    tr_radius_reset: float = 0.1
+    """The radius is raised to at least this after a multiplier update (the subproblem has changed)."""
+    tr_shrink: float = 0.25
+    """A poor step (``rho < 1/4``) shrinks the radius to this fraction of the step's length."""
     compile: bool | None = None
     """``torch.compile`` the torch iteration; ``None``: :func:`compile_default` (env ``LEARNGAME_COMPILE``)."""
     compile_backend: str = "inductor"
@@ -155,17 +172,20 @@ _COMPILED: dict = {}
 _COMPILE_FAILED: set = set()
 
 
-def _iteration_fn(spec: ProblemSpec, use_compile: bool, device: torch.device, backend: str = "inductor"):
-    """The iteration for ``spec``: compiled (cached per spec, device type and backend) or eager."""
+def _iteration_fn(spec: ProblemSpec, use_compile: bool, device: torch.device, backend: str = "inductor",
+                  method: str = "trust_region"):
+    """The iteration for ``spec`` and ``method``: compiled (cached per spec, device type, backend and method)
+    or eager."""
+    eager = _tr_iteration if method == "trust_region" else _iteration
     if not use_compile or not spec.builtin_model:
-        return _iteration
-    key = (spec.kind, spec.risk, spec.relevance_name, device.type, backend)
+        return eager
+    key = (spec.kind, spec.risk, spec.relevance_name, device.type, backend, method)
     if device.type in _COMPILE_FAILED:
-        return _iteration
+        return eager
     fn = _COMPILED.get(key)
     if fn is None:
         mode = "reduce-overhead" if device.type == "cuda" and backend == "inductor" else None
-        fn = torch.compile(_iteration, dynamic=True, fullgraph=True, mode=mode, backend=backend)
+        fn = torch.compile(eager, dynamic=True, fullgraph=True, mode=mode, backend=backend)
         _COMPILED[key] = fn
     return fn
 
@@ -273,6 +293,94 @@ def _iteration(
     }
 
 
+def _tr_iteration(
+    spec: ProblemSpec, T: dict[str, Tensor], r2: Tensor, S: dict[str, Tensor],
+    gtol: float, feas: float, radius_max: float, mu_max: float, radius_reset: float, shrink: float = 0.25,
+) -> dict[str, Tensor]:
+    """One AL/trust-region Newton iteration of every row (``SolverOptions.method = "trust_region"``).
+
+    The step minimises the exact quadratic model of ``L_A`` in the ball ``|p|_2 <= radius`` by Steihaug-Toint
+    CG (:func:`learngame.experts.linalg.steihaug`); ONE trial point, accepted by the ratio test
+    ``rho = (L_A(theta) - L_A(theta + p)) / (m(0) - m(p)) >= eta``, the radius adapted from ``rho``. At a
+    point that meets the inner tolerance, the modified Cholesky pivots certify that no negative curvature is
+    left; at a saddle the trial point is the CG step or ``radius`` along the negative-curvature direction,
+    whichever the model prefers. Stopping and multiplier
+    rules are those of :func:`_iteration`; a point meeting the inner tolerance updates the multipliers
+    without a trial step."""
+    eta, low, high, rmin, fmin = _TR
+    theta, lam, mu, omega, stall, delta = S["theta"], S["lam"], S["mu"], S["omega"], S["stall"], S["radius"]
+    X = positions(T, theta)
+    alv, GXa, HXa, c = _al_terms(T, X, lam, mu, r2)
+    f, grad, hess = derivs(spec, T, theta, GXa, HXa)
+    H = 0.5 * (hess + hess.transpose(-1, -2))
+    L0 = f + alv
+    sc = 1.0 + L0.abs()
+    gmax = grad.abs().amax(-1)
+    near = gmax <= omega * sc
+    _, ncv = modified_newton(grad, H)
+    has_nc = near & (ncv != 0).any(-1)
+    convex = ~has_nc
+    inner_first = near & convex
+    p_cg, pHp_cg = steihaug(grad, H, delta)
+    p_nc = delta.unsqueeze(-1) * ncv
+    pHp_nc = (p_nc * (H @ p_nc.unsqueeze(-1)).squeeze(-1)).sum(-1)
+    m_cg = (grad * p_cg).sum(-1) + 0.5 * pHp_cg
+    m_nc = (grad * p_nc).sum(-1) + 0.5 * pHp_nc
+    use_nc = has_nc & (m_nc < m_cg)  # at a saddle: the negative-curvature move when the model prefers it
+    p = torch.where(use_nc.unsqueeze(-1), p_nc, p_cg)
+    pn = torch.linalg.vector_norm(p, dim=-1)
+    gp = torch.where(use_nc, (grad * p_nc).sum(-1), (grad * p_cg).sum(-1))
+    pred = -torch.where(use_nc, m_nc, m_cg)
+    Lc = _al_value(spec, T, (theta + p).unsqueeze(1), lam, mu, r2).squeeze(1)
+    rho = (L0 - Lc) / pred.clamp_min(1e-300)
+    fin = torch.isfinite(Lc)
+    ok = ~inner_first & fin & (Lc < L0) & (rho >= eta)
+    bad = ~inner_first & ~(fin & (rho >= low))
+    grow = ~inner_first & ~bad & (rho > high) & (pn >= 0.99 * delta)
+    curv = Lc - L0 - gp
+    okc = fin & (curv > 0)
+    fac = torch.where(okc, -gp / (2.0 * torch.where(okc, curv, torch.ones_like(curv))), torch.full_like(curv, fmin))
+    fac = torch.clamp(torch.clamp(fac, min=fmin), max=shrink)
+    d_next = torch.where(bad, fac * pn, torch.where(grow, torch.clamp(2.0 * delta, max=radius_max), delta))
+    tight = (gmax <= gtol * sc) & convex
+    tiny = ok & (L0 - Lc <= 1e-7 * sc)
+    stl_next = torch.where(tiny, stall + 1, torch.zeros_like(stall))
+    no_progress = ~inner_first & ((~ok & (d_next < rmin)) | (stl_next >= 3))
+    inner_done = inner_first | no_progress
+    th_next = torch.where((ok & ~inner_done).unsqueeze(-1), theta + p, theta)
+    viol = c.amax(-1).clamp_min(0.0)
+    lam_new = torch.clamp(lam + mu.unsqueeze(-1) * c, min=0.0)
+    comp = (lam_new * c.abs()).amax(-1)
+    kkt_rest = (viol <= feas) & (comp <= 10 * gtol * sc)
+    done_kkt = tight & kkt_rest
+    done_stall = no_progress & kkt_rest & ~tight
+    done = done_kkt | done_stall
+    upd = inner_done & ~done
+    lam_next = torch.where(upd.unsqueeze(-1), lam_new, lam)
+    grow_mu = upd & (viol > 0.25 * S["prev_viol"])
+    mu_next = torch.where(grow_mu, (mu * 10.0).clamp(max=mu_max), mu)
+    pv_next = torch.where(upd, viol, S["prev_viol"])
+    om_next = torch.where(upd, (omega * 0.1).clamp_min(gtol), omega)
+    stl_next = torch.where(upd, torch.zeros_like(stl_next), stl_next)
+    d_next = torch.where(upd, torch.clamp(d_next, min=radius_reset), d_next)
+    a = S["active"]
+    a1 = a.unsqueeze(-1)
+    return {
+        "theta": torch.where(a1, th_next, theta),
+        "lam": torch.where(a1, lam_next, lam),
+        "mu": torch.where(a, mu_next, mu),
+        "prev_viol": torch.where(a, pv_next, S["prev_viol"]),
+        "omega": torch.where(a, om_next, omega),
+        "stall": torch.where(a, stl_next, stall),
+        "radius": torch.where(a, d_next, delta),
+        "iters": S["iters"] + a.to(S["iters"].dtype),
+        "converged": torch.where(a, done_kkt, S["converged"]),
+        "stalled": torch.where(a, done_stall, S["stalled"]),
+        "active": a & ~done,
+        "pruned": S["pruned"],
+    }
+
+
 # ------------------------------------------------------------------------------------------------
 # Driver
 # ------------------------------------------------------------------------------------------------
@@ -311,13 +419,20 @@ def solve(
     spec = prob.spec
     T = prob.tensors()
     r2_tight = prob.r2 + opts.resolved_margin(dt)
+    # warm rows: multipliers (and penalties, where mu0 > 0) from a previous solve; the others start cold
+    if lam0 is None:
+        warm = torch.zeros(M, dtype=torch.bool, device=dev)
+    else:
+        warm = torch.ones(M, dtype=torch.bool, device=dev) if mu0 is None else mu0 > 0
+    cold_mu = torch.full((M,), opts.mu0, dtype=dt, device=dev)
     S = {
         "theta": theta0.clone(),
-        "lam": torch.zeros(M, N, dtype=dt, device=dev) if lam0 is None else lam0.clone(),
-        "mu": torch.full((M,), opts.mu0, dtype=dt, device=dev) if mu0 is None else mu0.to(dt).clone(),
+        "lam": torch.zeros(M, N, dtype=dt, device=dev) if lam0 is None else torch.where(warm.unsqueeze(-1), lam0, 0.0),
+        "mu": cold_mu if mu0 is None else torch.where(warm, mu0.to(dt), cold_mu),
         "prev_viol": torch.full((M,), float("inf"), dtype=dt, device=dev),
-        "omega": torch.full((M,), max(1e-2 if lam0 is None else opts.warm_omega, gtol), dtype=dt, device=dev),
+        "omega": torch.where(warm, max(opts.warm_omega, gtol), max(1e-2, gtol)).to(dt),
         "stall": torch.zeros(M, dtype=torch.long, device=dev),
+        "radius": torch.full((M,), opts.tr_radius0, dtype=dt, device=dev),
         "iters": torch.zeros(M, dtype=torch.long, device=dev),
         "converged": torch.zeros(M, dtype=torch.bool, device=dev),
         "stalled": torch.zeros(M, dtype=torch.bool, device=dev),
@@ -325,20 +440,25 @@ def solve(
         "pruned": torch.zeros(M, dtype=torch.bool, device=dev) if skip is None else skip.clone(),
     }
     use_compile = compile_default(dev) if opts.compile is None else opts.compile
-    step = _iteration_fn(spec, use_compile, dev, opts.compile_backend)
+    step = _iteration_fn(spec, use_compile, dev, opts.compile_backend, opts.method)
+    eager = _tr_iteration if opts.method == "trust_region" else _iteration
+    if opts.method == "trust_region":
+        args = (gtol, feas, opts.tr_radius_max, opts.mu_max, opts.tr_radius_reset, opts.tr_shrink)
+    else:
+        args = (gtol, feas, opts.step_cap, opts.mu_max)
     if group > 1:  # starts that coincide from the outset
         S["active"], S["pruned"] = _prune_duplicates(S["theta"], S["active"], S["pruned"], group, opts.prune_tol)
     rows: Tensor | None = None  # compacted: the full-batch rows of the current ones
     full, Tc, r2c, Sc = S, T, r2_tight, S
     for it in range(opts.max_iter):
         try:
-            Sc = step(spec, Tc, r2c, Sc, gtol, feas, opts.step_cap, opts.mu_max)
+            Sc = step(spec, Tc, r2c, Sc, *args)
         except Exception:  # noqa: BLE001 - a compiler failure must not stop the game: fall back to eager
-            if step is _iteration:
+            if step is eager:
                 raise
             _COMPILE_FAILED.add(dev.type)
-            step = _iteration
-            Sc = step(spec, Tc, r2c, Sc, gtol, feas, opts.step_cap, opts.mu_max)
+            step = eager
+            Sc = step(spec, Tc, r2c, Sc, *args)
         if (it + 1) % opts.check_every and it + 1 < opts.max_iter:
             continue
         if group > 1:
@@ -437,7 +557,9 @@ def solve_multistart(
     """Solve from ``K`` starts ``[M, K, N]`` at once and keep, per instance, the best feasible solution
     (best EXACT objective among violation ``<= viol_tol``; the least violating one if none is feasible).
 
-    ``lam0 [M, N]`` and ``mu0 [M]`` warm-start the multipliers and penalties of every start; ``start_mask [M, K]``
+    ``lam0 [M, N]`` and ``mu0 [M]`` warm-start the multipliers and penalties of the FIRST start (the warm plan;
+    the others are new points, whose solves start cold: a stiff warm penalty makes a start from the other side
+    of the obstacle crawl along it); ``start_mask [M, K]``
     (False = no such start) lets instances use fewer starts than ``K`` (the first start must be present). Returns the chosen :class:`SolveResult`
     (``[M]`` rows; ``iters`` and ``capped`` summed over the starts, ``pruned`` counts dropped starts) and
     ``feasible [M]``.
@@ -447,10 +569,12 @@ def solve_multistart(
         return _multistart_numba(prob, starts, opts, viol_tol, lam0, mu0, start_mask)
     M, K, N = starts.shape
     big = prob.repeat(K) if K > 1 else prob
-    if lam0 is not None and K > 1:
+    if lam0 is not None and K > 1:  # warm: the first start (the warm plan) only
         lam0 = lam0.repeat_interleave(K, 0)
-    if mu0 is not None and K > 1:
-        mu0 = mu0.repeat_interleave(K, 0)
+        if mu0 is None:
+            mu0 = torch.full((M,), opts.mu0, dtype=starts.dtype, device=starts.device)
+        first = (torch.arange(M * K, device=starts.device) % K) == 0
+        mu0 = torch.where(first, mu0.to(starts.dtype).repeat_interleave(K, 0), torch.zeros((), dtype=starts.dtype))
     skip = None if start_mask is None else ~start_mask.reshape(M * K)
     res = solve_smoothed(big, starts.reshape(M * K, N), opts, lam0, group=K, mu0=mu0, skip=skip)
     exact = big.objective(res.theta)
@@ -539,7 +663,8 @@ def _multistart_numba(
 
 def _opt_vector(opts: SolverOptions, gtol: float, feas: float) -> np.ndarray:
     return np.array([opts.max_iter, gtol, feas, opts.mu0, opts.mu_max, opts.step_cap, opts.check_every,
-                     opts.prune_tol, min(opts.max_iter, opts.stage_iter)], dtype=np.float64)
+                     opts.prune_tol, min(opts.max_iter, opts.stage_iter), _METHODS[opts.method], opts.tr_radius0,
+                     opts.tr_radius_max, opts.tr_radius_reset, opts.tr_shrink], dtype=np.float64)
 
 
 def _numba_out(M: int, N: int) -> tuple[np.ndarray, ...]:
