@@ -68,6 +68,20 @@ def _positions(x0, a, th, X):
 
 
 @njit(cache=True, error_model="numpy")
+def _positions_cs(x0, a, th, X, c, cp):
+    """:func:`_positions`, keeping ``(cos, sin)`` of the headings in ``c`` and ``(-sin, cos)`` in ``cp``."""
+    px, py = x0[0], x0[1]
+    for i in range(th.shape[0]):
+        cs, sn = math.cos(th[i]), math.sin(th[i])
+        c[i, 0], c[i, 1] = cs, sn
+        cp[i, 0], cp[i, 1] = -sn, cs
+        px += a * cs
+        py += a * sn
+        X[i, 0] = px
+        X[i, 1] = py
+
+
+@njit(cache=True, error_model="numpy")
 def _pursuit(xp0, x0, X, b, pps, xh):
     """Pure-pursuit model path ``xh [N, 2]`` against the evader samples ``X`` (smoothing ``pps``)."""
     hx, hy = xp0[0], xp0[1]
@@ -133,7 +147,8 @@ def _norm_derivs(dx, dy, sm, g, H):
 
 @njit(cache=True, error_model="numpy")
 def _chain(th, a, GX, HX, grad, hess, Grev, Hrev, c, cp):
-    """``grad, hess`` of ``sum_i f_i(x^{k+i})`` from position derivatives (``problems.chain_to_headings``)."""
+    """``grad, hess`` of ``sum_i f_i(x^{k+i})`` from position derivatives (``problems.chain_to_headings``);
+    ``c, cp`` hold the headings' ``(cos, sin)`` and ``(-sin, cos)`` (:func:`_positions_cs`)."""
     N = th.shape[0]
     gx, gy = 0.0, 0.0
     h00, h01, h10, h11 = 0.0, 0.0, 0.0, 0.0
@@ -147,10 +162,6 @@ def _chain(th, a, GX, HX, grad, hess, Grev, Hrev, c, cp):
         Grev[i, 0], Grev[i, 1] = gx, gy
         Hrev[i, 0, 0], Hrev[i, 0, 1], Hrev[i, 1, 0], Hrev[i, 1, 1] = h00, h01, h10, h11
     for j in range(N):
-        cs, sn = math.cos(th[j]), math.sin(th[j])
-        c[j, 0], c[j, 1] = cs, sn
-        cp[j, 0], cp[j, 1] = -sn, cs
-    for j in range(N):
         grad[j] += a * (cp[j, 0] * Grev[j, 0] + cp[j, 1] * Grev[j, 1])
         for k in range(N):
             m = j if j > k else k
@@ -161,15 +172,11 @@ def _chain(th, a, GX, HX, grad, hess, Grev, Hrev, c, cp):
 
 
 @njit(cache=True, error_model="numpy")
-def _pursuit_derivs(x0, a, X, th, xp0, b, w_end, ao, ad, sm, pps, grad, hess, W):
+def _pursuit_derivs(x0, a, X, th, xp0, b, w_end, ao, ad, sm, pps, grad, hess, W, c, cp):
     """E_d objective against (smoothed) pure pursuit and its heading gradient/Hessian, ADDED to ``grad, hess``
-    (``problems._pure_pursuit_derivs``). ``W`` holds scratch arrays."""
+    (``problems._pure_pursuit_derivs``). ``W`` holds scratch arrays; ``c, cp`` as in :func:`_chain`."""
     N = th.shape[0]
-    c, cp, Emat, Tg, nn, rr, Jn, Dm, q, tmp = W[0], W[1], W[2], W[3], W[4], W[5], W[6], W[7], W[8], W[9]
-    for j in range(N):
-        cs, sn = math.cos(th[j]), math.sin(th[j])
-        c[j, 0], c[j, 1] = cs, sn
-        cp[j, 0], cp[j, 1] = -sn, cs
+    Emat, Tg, nn, rr, Jn, Dm, q, tmp = W[2], W[3], W[4], W[5], W[6], W[7], W[8], W[9]
     for i in range(N + 1):
         for j in range(N):
             if j < i:
@@ -258,7 +265,7 @@ def _derivs(kind, risk, rid, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, p
             X, grad, hess, GX, HX, Grev, Hrev, c, cp, W, cvec):
     """``L_A`` value, gradient ``grad`` and Hessian ``hess`` at ``th``; constraint values left in ``cvec``."""
     N = th.shape[0]
-    _positions(x0, a, th, X)
+    _positions_cs(x0, a, th, X, c, cp)
     alv = 0.0
     for i in range(N):
         d0, d1 = X[i, 0] - w[i, 0], X[i, 1] - w[i, 1]
@@ -276,7 +283,7 @@ def _derivs(kind, risk, rid, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, p
     grad[:] = 0.0
     hess[:, :] = 0.0
     if kind == DECEPTIVE:
-        f = _pursuit_derivs(x0, a, X, th, xp0, b, w_end, ao, ad, sm, pps, grad, hess, W)
+        f = _pursuit_derivs(x0, a, X, th, xp0, b, w_end, ao, ad, sm, pps, grad, hess, W, c, cp)
     else:
         g, H = W[10], W[11]
         n = _norm_derivs(X[N - 1, 0] - tgt[0], X[N - 1, 1] - tgt[1], sm, g, H)
