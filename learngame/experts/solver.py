@@ -5,10 +5,16 @@ minimise the Powell-Hestenes-Rockafellar augmented Lagrangian
 
     L_A(theta; lam, mu) = F(theta) + 1/(2 mu) sum_i [max(0, lam_i + mu c_i)^2 - lam_i^2]
 
-with modified Newton steps on the exact ``N x N`` Hessian (Gill-Murray-Wright modified Cholesky, with a
-negative-curvature direction to leave saddles, :mod:`learngame.experts.linalg`), an Armijo line search over
-one batched ladder of candidates (shorter steps and negative-curvature moves, evaluated together), inexact
-inner solves (tolerance 1e-2 -> ``gtol``) and the first-order multiplier update ``lam <- max(0, lam + mu c)``
+by Newton's method on the exact ``N x N`` Hessian, globalised by a trust region (``SolverOptions.method``,
+default ``trust_region``, :func:`_tr_iteration`): Steihaug-Toint truncated CG for the step
+(:func:`learngame.experts.linalg.steihaug`), ONE trial point per iteration accepted by the ratio test, the
+radius adapted from the ratio; the Gill-Murray-Wright modified Cholesky pivots certify that no negative
+curvature is left at a point that meets the inner tolerance and give the direction that leaves a saddle.
+(``line_search``, :func:`_iteration`, the earlier scheme: modified-Cholesky steps with an Armijo line search
+over one batched ladder of 10 candidates. Profiled on the numba backend at B = 1024, 54% of its iterations
+had negative curvature, where all 10 candidates are evaluated: ~6.3 trial points per iteration, half of the
+time. The trust region needs ~15% more iterations on P_r and ~1 trial point each.) Inner solves are
+inexact (tolerance 1e-2 -> ``gtol``), the multiplier update first-order, ``lam <- max(0, lam + mu c)``
 (penalty ``mu`` x10 when the violation does not drop 4x).
 
 Fixed shapes. One iteration (:func:`_iteration`) is a pure function of tensors: every instance is updated
