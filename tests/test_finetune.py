@@ -343,6 +343,20 @@ def test_cli_finetune_and_evaluate(tiny_runs, tmp_path, capsys):
     assert "window" in capsys.readouterr().err
 
 
+def test_cli_finetune_progress_flags_reach_the_evaluation(tiny_runs, monkeypatch):
+    import trainers.finetune as ft
+    from learngame.cli import main
+
+    ckpt, _ = tiny_runs
+    seen = []
+    real = ft.evaluate_checkpoints
+    monkeypatch.setattr(ft, "evaluate_checkpoints", lambda cfg, ck, progress=False: seen.append(progress)
+                        or real(cfg, ck, progress=progress))
+    for flag in ("--progress", "--no-progress"):
+        assert main(["finetune", "--config", str(TINY), "--evaluate", f"start={ckpt}", flag]) == 0
+    assert seen == [True, False]
+
+
 @pytest.mark.parametrize(
     "override, key",
     [("rounds=[referee]", "rounds"), ("evader.strategy=flee", "evader.strategy"), ("iterations=0", "iterations"),

@@ -9,7 +9,9 @@ pursuer evaluated at several Q values, ``q_sweep.png`` plots collision against c
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -20,6 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--evaluate", nargs="+", default=None, metavar="NAME=CKPT",
                         help="only evaluate these checkpoints (paired, against acceptance.opponent); the first is the baseline")
     parser.add_argument("--json", action="store_true", help="print JSON instead of text")
+    parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                        help="tqdm progress bar on stderr (default: the config's `progress`, on a terminal)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -33,6 +37,9 @@ def run(args: argparse.Namespace) -> int:
     )
 
     cfg = load_finetune_config(args.config, args.overrides)
+    progress = args.progress if args.progress is not None else (cfg.progress and sys.stderr.isatty())
+    if progress != cfg.progress:
+        cfg = dataclasses.replace(cfg, progress=bool(progress))
     if args.evaluate:
         result = evaluate_checkpoints(cfg, named_paths(args.evaluate), progress=cfg.progress)
         text = evaluation_markdown(result)
