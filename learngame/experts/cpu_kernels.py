@@ -547,6 +547,35 @@ def _solve_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao,
 
 
 @njit(cache=True, error_model="numpy")
+def _al_outer_row(r, cvec, lm, lam_new, mu, omega, prev_viol, stall, gtol, feas, mu_max, sc, tight, no_progress,
+                  inner_done):
+    """Row ``r``'s augmented-Lagrangian outer rule, shared by both globalisations (``solver._al_outer``):
+    KKT / stall stopping tests; where the inner problem is done but not the whole problem, the multiplier
+    update, the penalty growth when the violation did not fall by 4x, the tighter inner tolerance.
+    Returns ``(converged, stalled, done, updated)``."""
+    viol = 0.0
+    comp = 0.0
+    for i in range(cvec.shape[0]):
+        viol = max(viol, cvec[i])
+        lam_new[i] = max(lm[i] + mu[r] * cvec[i], 0.0)
+        comp = max(comp, lam_new[i] * abs(cvec[i]))
+    kkt_rest = (viol <= feas) and (comp <= 10 * gtol * sc)
+    done_kkt = tight and kkt_rest
+    done_stall = no_progress and kkt_rest and not tight
+    done = done_kkt or done_stall
+    updated = inner_done and not done
+    if updated:
+        for i in range(cvec.shape[0]):
+            lm[i] = lam_new[i]
+        if viol > 0.25 * prev_viol[r]:
+            mu[r] = min(mu[r] * 10.0, mu_max)
+        prev_viol[r] = viol
+        omega[r] = max(omega[r] * 0.1, gtol)
+        stall[r] = 0
+    return done_kkt, done_stall, done, updated
+
+
+@njit(cache=True, error_model="numpy")
 def _iterate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, r2t, theta, lam,
                   mu, omega, prev_viol, stall, gtol, feas, mu_max, step_cap, out_iters, out_conv, out_stall,
                   out_active, X, xh, grad, hess, GX, HX, Grev, Hrev, c, cp, W, cvec, step, ncv, Lm, Cw,
@@ -613,24 +642,8 @@ def _iterate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, a
         if not inner_done:
             for j in range(N):
                 th[j] = best[j]
-        viol = 0.0
-        comp = 0.0
-        for i in range(N):
-            viol = max(viol, cvec[i])
-            lam_new[i] = max(lm[i] + mu[r] * cvec[i], 0.0)
-            comp = max(comp, lam_new[i] * abs(cvec[i]))
-        kkt_rest = (viol <= feas) and (comp <= 10 * gtol * sc)
-        done_kkt = tight and kkt_rest
-        done_stall = no_progress and kkt_rest and not tight
-        done = done_kkt or done_stall
-        if inner_done and not done:
-            for i in range(N):
-                lm[i] = lam_new[i]
-            if viol > 0.25 * prev_viol[r]:
-                mu[r] = min(mu[r] * 10.0, mu_max)
-            prev_viol[r] = viol
-            omega[r] = max(omega[r] * 0.1, gtol)
-            stall[r] = 0
+        done_kkt, done_stall, done, _ = _al_outer_row(r, cvec, lm, lam_new, mu, omega, prev_viol, stall, gtol,
+                                                      feas, mu_max, sc, tight, no_progress, inner_done)
         out_iters[r] += 1
         out_conv[r] = done_kkt
         out_stall[r] = done_stall
@@ -728,24 +741,10 @@ def _tr_iterate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end
                 for j in range(N):
                     th[j] = cand[j]
                 fresh = False
-            viol = 0.0
-            comp = 0.0
-            for i in range(N):
-                viol = max(viol, cvec[i])
-                lam_new[i] = max(lm[i] + mu[r] * cvec[i], 0.0)
-                comp = max(comp, lam_new[i] * abs(cvec[i]))
-            kkt_rest = (viol <= feas) and (comp <= 10 * gtol * sc)
-            done_kkt = tight and kkt_rest
-            done_stall = no_progress and kkt_rest and not tight
-            done = done_kkt or done_stall
-            if inner_done and not done:
-                for i in range(N):
-                    lm[i] = lam_new[i]
-                if viol > 0.25 * prev_viol[r]:
-                    mu[r] = min(mu[r] * 10.0, mu_max)
-                prev_viol[r] = viol
-                omega[r] = max(omega[r] * 0.1, gtol)
-                stall[r] = 0
+            done_kkt, done_stall, done, updated = _al_outer_row(r, cvec, lm, lam_new, mu, omega, prev_viol, stall,
+                                                                gtol, feas, mu_max, sc, tight, no_progress,
+                                                                inner_done)
+            if updated:
                 delta = max(delta, delta_reset)
                 fresh = False
             radius[r] = delta

@@ -268,6 +268,18 @@ def _iteration(
     no_progress = ~has_ok | (stl_next >= 3)
     inner_done = inner_done | no_progress
     th_next = torch.where(inner_done.unsqueeze(-1), theta, theta + chosen)
+    out = _al_outer(S, c, stl_next, tight, no_progress, inner_done, gtol, feas, sc, mu_max)
+    return _commit(S, out, th_next)
+
+
+def _al_outer(
+    S: dict[str, Tensor], c: Tensor, stall: Tensor, tight: Tensor, no_progress: Tensor, inner_done: Tensor,
+    gtol: float, feas: float, sc: Tensor, mu_max: float,
+) -> dict[str, Tensor]:
+    """The augmented-Lagrangian outer rule shared by both globalisations: KKT / stall stopping tests, and
+    for rows whose inner problem is done (but not the whole problem) the multiplier update, the penalty
+    growth when the violation did not fall by 4x, and the tighter inner tolerance."""
+    lam, mu, omega = S["lam"], S["mu"], S["omega"]
     viol = c.amax(-1).clamp_min(0.0)
     lam_new = torch.clamp(lam + mu.unsqueeze(-1) * c, min=0.0)
     comp = (lam_new * c.abs()).amax(-1)
@@ -276,27 +288,38 @@ def _iteration(
     done_stall = no_progress & kkt_rest & ~tight
     done = done_kkt | done_stall
     upd = inner_done & ~done
-    lam_next = torch.where(upd.unsqueeze(-1), lam_new, lam)
     grow = upd & (viol > 0.25 * S["prev_viol"])
-    mu_next = torch.where(grow, (mu * 10.0).clamp(max=mu_max), mu)
-    pv_next = torch.where(upd, viol, S["prev_viol"])
-    om_next = torch.where(upd, (omega * 0.1).clamp_min(gtol), omega)
-    stl_next = torch.where(upd, torch.zeros_like(stl_next), stl_next)
+    return {
+        "lam": torch.where(upd.unsqueeze(-1), lam_new, lam),
+        "mu": torch.where(grow, (mu * 10.0).clamp(max=mu_max), mu),
+        "prev_viol": torch.where(upd, viol, S["prev_viol"]),
+        "omega": torch.where(upd, (omega * 0.1).clamp_min(gtol), omega),
+        "stall": torch.where(upd, torch.zeros_like(stall), stall),
+        "converged": done_kkt, "stalled": done_stall, "done": done, "updated": upd,
+    }
+
+
+def _commit(S: dict[str, Tensor], out: dict[str, Tensor], th_next: Tensor, **extra: Tensor) -> dict[str, Tensor]:
+    """The next state: the new values for active rows, the old ones for rows already stopped."""
     a = S["active"]
     a1 = a.unsqueeze(-1)
-    return {
-        "theta": torch.where(a1, th_next, theta),
-        "lam": torch.where(a1, lam_next, lam),
-        "mu": torch.where(a, mu_next, mu),
-        "prev_viol": torch.where(a, pv_next, S["prev_viol"]),
-        "omega": torch.where(a, om_next, omega),
-        "stall": torch.where(a, stl_next, stall),
-        "iters": S["iters"] + a.to(S["iters"].dtype),
-        "converged": torch.where(a, done_kkt, S["converged"]),
-        "stalled": torch.where(a, done_stall, S["stalled"]),
-        "active": a & ~done,
-        "pruned": S["pruned"],
+    nxt = {
+        "theta": torch.where(a1, th_next, S["theta"]),
+        "lam": torch.where(a1, out["lam"], S["lam"]),
+        "mu": torch.where(a, out["mu"], S["mu"]),
+        "prev_viol": torch.where(a, out["prev_viol"], S["prev_viol"]),
+        "omega": torch.where(a, out["omega"], S["omega"]),
+        "stall": torch.where(a, out["stall"], S["stall"]),
     }
+    nxt.update({k: torch.where(a, v, S[k]) for k, v in extra.items()})
+    nxt.update({
+        "iters": S["iters"] + a.to(S["iters"].dtype),
+        "converged": torch.where(a, out["converged"], S["converged"]),
+        "stalled": torch.where(a, out["stalled"], S["stalled"]),
+        "active": a & ~out["done"],
+        "pruned": S["pruned"],
+    })
+    return nxt
 
 
 def _tr_iteration(
@@ -354,37 +377,9 @@ def _tr_iteration(
     no_progress = ~inner_first & ((~ok & (d_next < rmin)) | (stl_next >= 3))
     inner_done = inner_first | no_progress
     th_next = torch.where((ok & ~inner_done).unsqueeze(-1), theta + p, theta)
-    viol = c.amax(-1).clamp_min(0.0)
-    lam_new = torch.clamp(lam + mu.unsqueeze(-1) * c, min=0.0)
-    comp = (lam_new * c.abs()).amax(-1)
-    kkt_rest = (viol <= feas) & (comp <= 10 * gtol * sc)
-    done_kkt = tight & kkt_rest
-    done_stall = no_progress & kkt_rest & ~tight
-    done = done_kkt | done_stall
-    upd = inner_done & ~done
-    lam_next = torch.where(upd.unsqueeze(-1), lam_new, lam)
-    grow_mu = upd & (viol > 0.25 * S["prev_viol"])
-    mu_next = torch.where(grow_mu, (mu * 10.0).clamp(max=mu_max), mu)
-    pv_next = torch.where(upd, viol, S["prev_viol"])
-    om_next = torch.where(upd, (omega * 0.1).clamp_min(gtol), omega)
-    stl_next = torch.where(upd, torch.zeros_like(stl_next), stl_next)
-    d_next = torch.where(upd, torch.clamp(d_next, min=radius_reset), d_next)
-    a = S["active"]
-    a1 = a.unsqueeze(-1)
-    return {
-        "theta": torch.where(a1, th_next, theta),
-        "lam": torch.where(a1, lam_next, lam),
-        "mu": torch.where(a, mu_next, mu),
-        "prev_viol": torch.where(a, pv_next, S["prev_viol"]),
-        "omega": torch.where(a, om_next, omega),
-        "stall": torch.where(a, stl_next, stall),
-        "radius": torch.where(a, d_next, delta),
-        "iters": S["iters"] + a.to(S["iters"].dtype),
-        "converged": torch.where(a, done_kkt, S["converged"]),
-        "stalled": torch.where(a, done_stall, S["stalled"]),
-        "active": a & ~done,
-        "pruned": S["pruned"],
-    }
+    out = _al_outer(S, c, stl_next, tight, no_progress, inner_done, gtol, feas, sc, mu_max)
+    d_next = torch.where(out["updated"], torch.clamp(d_next, min=radius_reset), d_next)
+    return _commit(S, out, th_next, radius=d_next)
 
 
 # ------------------------------------------------------------------------------------------------
