@@ -261,6 +261,14 @@ def _pursuit_derivs(x0, a, X, th, xp0, b, w_end, ao, ad, sm, pps, grad, hess, W,
 
 
 @njit(cache=True, error_model="numpy")
+def _derivs_work(N):
+    """The scratch arrays ``W`` of :func:`_derivs` (its pure-pursuit model's derivative buffers) for ``N`` steps."""
+    return (np.empty((N, 2)), np.empty((N, 2)), np.empty((N + 1, 2, N)), np.empty((2, N)), np.empty((N, 2)),
+            np.empty(N), np.empty((N, 2, 2)), np.empty((N, 2, N)), np.empty((N + 1, 2)), np.empty((2, N)),
+            np.empty(2), np.empty((2, 2)), np.empty(2), np.empty((2, 2)))
+
+
+@njit(cache=True, error_model="numpy")
 def _derivs(kind, risk, rid, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, r2, lam, mu, th,
             X, grad, hess, GX, HX, Grev, Hrev, c, cp, W, cvec):
     """``L_A`` value, gradient ``grad`` and Hessian ``hess`` at ``th``; constraint values left in ``cvec``."""
@@ -487,9 +495,7 @@ def _solve_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao,
     Hrev = np.empty((N, 2, 2))
     c = np.empty((N, 2))
     cp = np.empty((N, 2))
-    W = (np.empty((N, 2)), np.empty((N, 2)), np.empty((N + 1, 2, N)), np.empty((2, N)), np.empty((N, 2)),
-         np.empty(N), np.empty((N, 2, 2)), np.empty((N, 2, N)), np.empty((N + 1, 2)), np.empty((2, N)),
-         np.empty(2), np.empty((2, 2)), np.empty(2), np.empty((2, 2)))
+    W = _derivs_work(N)
     cvec = np.empty(N)
     step = np.empty(N)
     ncv = np.empty(N)
@@ -807,9 +813,7 @@ def derivs_rows(kind, risk, rid, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, s
     Hrev = np.empty((N, 2, 2))
     c = np.empty((N, 2))
     cp = np.empty((N, 2))
-    W = (np.empty((N, 2)), np.empty((N, 2)), np.empty((N + 1, 2, N)), np.empty((2, N)), np.empty((N, 2)),
-         np.empty(N), np.empty((N, 2, 2)), np.empty((N, 2, N)), np.empty((N + 1, 2)), np.empty((2, N)),
-         np.empty(2), np.empty((2, 2)), np.empty(2), np.empty((2, 2)))
+    W = _derivs_work(N)
     cvec = np.empty(N)
     Lm = np.empty((N, N))
     Cw = np.empty((N, N))
