@@ -21,6 +21,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -51,18 +52,29 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def _time_policy(strategy, info, min_time: float, device: torch.device) -> tuple[float, int]:
+def _time_policy(strategy, info, min_time: float, device: torch.device) -> list[float]:
+    """Per-call wall times of ``strategy.act(info)`` (after 3 warm-up calls), at least 5 calls and ``min_time`` s."""
     for _ in range(3):
         strategy.act(info)
     _sync(device)
-    calls, t0 = 0, time.perf_counter()
-    while True:
+    times: list[float] = []
+    while sum(times) < min_time or len(times) < 5:
+        t0 = time.perf_counter()
         strategy.act(info)
-        calls += 1
         _sync(device)
-        el = time.perf_counter() - t0
-        if el >= min_time and calls >= 5:
-            return el / calls, calls
+        times.append(time.perf_counter() - t0)
+    return times
+
+
+def _ci(samples: tuple[list[float], ...], stat, seed: int) -> list[float]:
+    """95% percentile-bootstrap interval of ``stat`` over independent resamples of each sample."""
+    from scipy.stats import bootstrap
+
+    if min(len(x) for x in samples) < 2:
+        return [float("nan"), float("nan")]
+    res = bootstrap(tuple(np.asarray(x) for x in samples), stat, n_resamples=2000, paired=False,
+                    vectorized=False, method="percentile", random_state=np.random.default_rng(seed))
+    return [float(res.confidence_interval.low), float(res.confidence_interval.high)]
 
 
 def _expert_infos(player: str, B: int, calls: int, seed: int, device: str):
@@ -119,17 +131,21 @@ def main(argv: list[str] | None = None) -> int:
             policy = PolicyStrategy(HeadingPolicy(feature_dim(player), PolicyConfig()).to(device).eval(), player)
         for B in args.batch:
             infos, ex_times = _expert_infos(player, B, args.expert_calls, args.seed, args.device)
-            pol_s, pol_calls = _time_policy(policy, infos[-1], args.min_time, device)
+            pol_times = _time_policy(policy, infos[-1], args.min_time, device)
+            pol_s, pol_calls = sum(pol_times) / len(pol_times), len(pol_times)
             # the first call plans from scratch (t = 0 fans, no warm start); the later ones are closed-loop
             warm = ex_times[1:] or ex_times
             ex_s = sum(warm) / len(warm)
+            rate = _ci((warm,), lambda x, B=B: B / np.mean(x), args.seed)
+            ratio_ci = _ci((warm, pol_times), lambda x, y: np.mean(x) / np.mean(y), args.seed)
             row = {
                 "player": player, "expert": EXPERT_SPEC[player], "policy": ckpt or "untrained (128, 128) tanh",
                 "batch": B, "device": str(device), "threads": torch.get_num_threads(),
                 "expert_s_per_call": ex_s, "expert_first_call_s": ex_times[0], "expert_calls": len(ex_times),
-                "expert_decisions_per_s": B / ex_s, "expert_first_call_decisions_per_s": B / ex_times[0],
+                "expert_decisions_per_s": B / ex_s, "expert_decisions_per_s_ci95": rate,
+                "expert_first_call_decisions_per_s": B / ex_times[0],
                 "policy_s_per_call": pol_s, "policy_calls": pol_calls, "policy_decisions_per_s": B / pol_s,
-                "ratio": ex_s / pol_s, "ratio_first_call": ex_times[0] / pol_s,
+                "ratio": ex_s / pol_s, "ratio_ci95": ratio_ci, "ratio_first_call": ex_times[0] / pol_s,
             }
             rows.append(row)
             print(json.dumps(row), flush=True)
@@ -137,9 +153,11 @@ def main(argv: list[str] | None = None) -> int:
           "| ratio (closed loop) | ratio (cold) |")
     print("|---|---|---:|---:|---:|---:|---:|---:|")
     for r in rows:
-        print(f"| {r['player']} | {r['expert']} | {r['batch']} | {r['expert_decisions_per_s']:.3g} | "
+        lo, hi = r["expert_decisions_per_s_ci95"]
+        rlo, rhi = r["ratio_ci95"]
+        print(f"| {r['player']} | {r['expert']} | {r['batch']} | {r['expert_decisions_per_s']:.3g} [{lo:.3g}, {hi:.3g}] | "
               f"{r['expert_first_call_decisions_per_s']:.3g} | {r['policy_decisions_per_s']:.3g} | "
-              f"{r['ratio']:.3g}x | {r['ratio_first_call']:.3g}x |")
+              f"{r['ratio']:.3g}x [{rlo:.3g}, {rhi:.3g}] | {r['ratio_first_call']:.3g}x |")
     if args.out:
         Path(args.out).write_text(json.dumps(rows, indent=2) + "\n")
     return 0
