@@ -1,4 +1,4 @@
-"""Strategy specs (``pure_pursuit``, ``rhc``, ``deceptive``, ``checkpoint:PATH`` ...) -> Strategy objects.
+"""Strategy specs (``pure_pursuit``, ``rhc``, ``deceptive``, ``checkpoint:PATH``, ``shielded:SPEC`` ...) -> Strategy objects.
 
 Each entry names a factory ``f(player, settings, scenario) -> Strategy`` by module path, imported
 lazily so the registry stays cheap and the experts/policies modules own their code. Settings are a
@@ -25,7 +25,7 @@ def register(player: str, name: str, factory: Factory | str) -> None:
 
 
 def strategy_names(player: str) -> list[str]:
-    return sorted(n for p, n in _REGISTRY if p == player) + ["checkpoint:PATH"]
+    return sorted(n for p, n in _REGISTRY if p == player) + ["checkpoint:PATH", "shielded:SPEC"]
 
 
 def _no_settings(cls: type[Strategy]) -> Factory:
@@ -61,6 +61,10 @@ def make_strategy(
         strat = load_policy(spec.split(":", 1)[1], device=device)
         if strat.player != player:
             raise ConfigError(f"{player}.strategy: checkpoint holds a {strat.player} policy, not a {player} one")
+    elif spec.startswith("shielded:"):  # any spec behind the safety shield (learngame.shield, docs/shield.md)
+        from learngame.shield.strategy import make_shielded
+
+        strat = make_shielded(player, spec.split(":", 1)[1], settings, scenario, device)
     else:
         entry = _REGISTRY.get((player, spec))
         if entry is None:
