@@ -475,3 +475,27 @@ def test_shielded_entries_play_in_the_evaluation_harness():
     for p in ("learned P", "shielded P"):
         assert res.metric(p, "shielded E_d")["evader_collision_k"] == 0
     assert res.metric("shielded P", "learned E_d")["episodes"] == 4
+
+
+class _Bad(Strategy):
+    player = "pursuer"
+
+    def __init__(self, value: float) -> None:
+        self.value = value
+
+    def act(self, info):
+        return TensorDict({"action": torch.full_like(info["x_p"], self.value)}, info.batch_size)
+
+
+@pytest.mark.parametrize("backend", ["numba", "torch"])
+@pytest.mark.parametrize("value", [float("nan"), 0.0, 5.0])
+def test_a_bad_proposal_is_refused_naming_the_wrapped_strategy(backend, value):
+    from learngame.game.referee import ActionError, initial_state
+    from learngame.info import pursuer_info
+
+    params = scenario_params(ScenarioConfig(), 3, dtype=F64)
+    inner = _Bad(value)
+    inner.spec = "my_policy"
+    s = ShieldedStrategy("pursuer", inner, ShieldSettings(backend=backend))
+    with pytest.raises(ActionError, match="pursuer strategy 'my_policy'"):
+        s.act(pursuer_info(initial_state(params), params))

@@ -117,11 +117,23 @@ def _env(hx, hy, ax, ay, s, L):
 
 
 @njit(cache=True, error_model="numpy")
-def shield_rows(x, w0, rho, t, dt, speed, r_o, h0, margin, L, tol, edge, heading, status, clear0, clear1):
-    """Every row of a batch (float64 arrays ``[B, 2]`` / ``[B]``; outputs written in place)."""
+def shield_rows(x, w0, rho, t, dt, speed, r_o, h0, margin, L, tol, edge, heading, status, clear0, clear1, rtol=-1.0):
+    """Every row of a batch (float64 arrays ``[B, 2]`` / ``[B]``; outputs written in place).
+
+    ``heading`` receives the unit heading; with ``rtol >= 0`` it receives the command ``speed * heading`` instead,
+    and a proposal that is not finite or more than ``rtol`` (relative) off the speed circle gets status ``-1``
+    (the referee's rule, :data:`learngame.game.referee.SPEED_RTOL`: the caller raises its error).
+    """
     ax, ay, s = np.empty(L), np.empty(L), np.empty(L)
     cx, cy, kap, nrm = np.empty(L), np.empty(L), np.empty(L), np.empty(L)
     for b in range(x.shape[0]):
+        if rtol >= 0.0:
+            rel = abs((h0[b, 0] * h0[b, 0] + h0[b, 1] * h0[b, 1]) / (speed[b] * speed[b]) - 1.0)
+            if not rel <= 2.0 * rtol:  # NaN fails too
+                status[b] = -1
+                continue
         hx, hy, st, c0, c1 = _row(x[b], w0[b], rho[b], t[b], dt[b], speed[b], r_o[b], h0[b, 0], h0[b, 1], margin,
                                   L, tol, edge, ax, ay, s, cx, cy, kap, nrm)
+        if rtol >= 0.0:
+            hx, hy = hx * speed[b], hy * speed[b]
         heading[b, 0], heading[b, 1], status[b], clear0[b], clear1[b] = hx, hy, st, c0, c1

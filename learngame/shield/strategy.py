@@ -28,7 +28,7 @@ from tensordict import TensorDict
 from torch import Tensor
 
 from learngame.config import ConfigError, ScenarioConfig
-from learngame.game.referee import check_strategy_action
+from learngame.game.referee import SPEED_RTOL, ActionError, check_strategy_action, strategy_label
 from learngame.game.sensitivity import RELEVANCE_FUNCTIONS
 from learngame.info import PURSUER_KEYS
 from learngame.shield.geometry import (
@@ -46,6 +46,7 @@ from learngame.shield.geometry import (
 from learngame.strategies.base import Strategy
 
 PREFIX = "shielded:"
+_PURSUER_KEYS = frozenset(PURSUER_KEYS)
 FALLBACKS = ("project", "rhc")
 BACKENDS = ("auto", "torch", "numba")
 EXPERTS = ("rhc", "deceptive")
@@ -160,13 +161,16 @@ class InterventionLog:
         """One call: ``rows [M]`` decided at ``step [M]``; ``columns`` hold the other event fields ``[M, ...]``."""
         if rows.size:
             self._grow(int(rows.max()) + 1)
-        np.add.at(self.decisions, rows, 1)
+        self.decisions[rows] += 1  # the rows of one call are distinct
         if not intervened.any():
             return
-        np.add.at(self.interventions, rows[intervened], 1)
+        self.interventions[rows[intervened]] += 1
         if self.keep_events:
-            ev = {"row": rows[intervened], "step": step[intervened]}
-            ev.update({k: v[intervened] for k, v in columns.items()})
+            if intervened.all():  # no selection needed (batch 1)
+                ev = {"row": rows, "step": step, **columns}
+            else:
+                ev = {"row": rows[intervened], "step": step[intervened]}
+                ev.update({k: v[intervened] for k, v in columns.items()})
             self._events.append(ev)
 
     def counts(self) -> TensorDict:
@@ -214,10 +218,20 @@ def shield_action(player: str, info: TensorDict, action: Tensor, lookahead: int 
 
 
 def _np64(x: Tensor) -> np.ndarray:
-    x = x.detach()
-    if x.dtype != torch.float64:
-        x = x.double()
-    return np.ascontiguousarray(x.cpu().numpy())
+    """A float64, C-contiguous numpy view (a copy only where needed) of a CPU tensor, for the kernel."""
+    if x.dtype != torch.float64 or x.requires_grad:
+        x = x.detach().to(torch.float64)
+    a = x.cpu().numpy()
+    return a if a.flags.c_contiguous else np.ascontiguousarray(a)
+
+
+def _tensordict(d: dict[str, Tensor], batch_size: torch.Size, device) -> TensorDict:
+    """``TensorDict(d, batch_size, device)`` without re-validating what this module built (every value is a
+    tensor of that batch on that device): the checks cost ~5x the shield's own arithmetic at batch 1."""
+    new = getattr(TensorDict, "_new_unsafe", None)
+    if new is None:
+        return TensorDict(d, batch_size=batch_size, device=device)
+    return new(d, batch_size=torch.Size(batch_size), device=device)
 
 
 class ShieldedStrategy(Strategy):
@@ -250,29 +264,28 @@ class ShieldedStrategy(Strategy):
     def uses_memory(self) -> bool:
         return bool(getattr(self.inner, "uses_memory", False)) and hasattr(self.inner, "act_given")
 
-    def _propose(self, info: TensorDict, rows: Tensor | None) -> Tensor:
+    def _propose(self, info: TensorDict, rows: Tensor | None) -> TensorDict:
+        """The wrapped strategy's output (unchecked: the caller checks its action)."""
         if not self.uses_memory:
-            out = self.inner.act_rows(info, rows)
-        else:  # the memory is the command PLAYED, which the shield may have changed
-            x = info["x_p"]
-            n = info.batch_size[0] if rows is None else (int(rows.max()) + 1 if rows.numel() else 0)
-            if self._prev is None or self._prev.shape[0] < n:
-                old = self._prev
-                self._prev = torch.full((n, 2), torch.nan, dtype=x.dtype, device=x.device)
-                if old is not None:
-                    self._prev[: old.shape[0]] = old.to(self._prev)
-            idx = torch.arange(info.batch_size[0], device=x.device) if rows is None else rows.to(x.device)
-            prev = torch.where((info["t"] == 0).unsqueeze(-1), torch.nan, self._prev[idx].to(x))
-            out = self.inner.act_given(info, prev)
-        return check_strategy_action(self.inner, info, out)["action"]
+            return self.inner.act_rows(info, rows)
+        # the memory is the command PLAYED, which the shield may have changed
+        x = info["x_p"]
+        n = info.batch_size[0] if rows is None else (int(rows.max()) + 1 if rows.numel() else 0)
+        if self._prev is None or self._prev.shape[0] < n:
+            old = self._prev
+            self._prev = torch.full((n, 2), torch.nan, dtype=x.dtype, device=x.device)
+            if old is not None:
+                self._prev[: old.shape[0]] = old.to(self._prev)
+        idx = torch.arange(info.batch_size[0], device=x.device) if rows is None else rows.to(x.device)
+        prev = torch.where((info["t"] == 0).unsqueeze(-1), torch.nan, self._prev[idx].to(x))
+        return self.inner.act_given(info, prev)
 
     # -- the check ----------------------------------------------------------------------------------------
-    def _use_numba(self, info: TensorDict, proposal: Tensor) -> bool:
+    def _use_numba(self, d: dict[str, Tensor], proposal: Tensor) -> bool:
         b = self.settings.backend
         if b == "torch" or self.settings.risk_budget is not None:
             return False
-        grad = torch.is_grad_enabled() and (proposal.requires_grad or info["x_p"].requires_grad
-                                            or info["x_e"].requires_grad)
+        grad = torch.is_grad_enabled() and (proposal.requires_grad or d["x_p"].requires_grad or d["x_e"].requires_grad)
         if b == "numba":
             if grad:
                 raise ValueError("shield backend numba cannot differentiate; use backend: torch")
@@ -280,11 +293,10 @@ class ShieldedStrategy(Strategy):
         return proposal.device.type == "cpu" and not grad
 
     def check(self, info: TensorDict, proposal: Tensor) -> dict[str, Tensor]:
-        """The shield's decision for ``proposal [B, 2]``: ``heading`` (unit ``[B, 2]``), ``status`` (geometry
-        codes ``SAFE``/``PROJECT``/``MAXMIN``/``MINRISK``), ``reason`` bits, look-ahead clearances (and risks)."""
+        """The shield's decision for ``proposal [B, 2]`` (torch): ``heading`` (unit ``[B, 2]``), ``status``
+        (geometry codes ``SAFE``/``PROJECT``/``MAXMIN``/``MINRISK``), ``reason`` bits, look-ahead clearances (and
+        risks with a budget)."""
         s = self.settings
-        if self._use_numba(info, proposal):
-            return self._check_numba(info, proposal)
         look = lookahead_model(self.player, info, s.lookahead)
         h0 = unit(proposal.to(look.x.dtype))
         safe0, clear0 = lookahead_clearance(look, h0, s.margin)
@@ -301,78 +313,102 @@ class ShieldedStrategy(Strategy):
         out.update(heading=heading, status=status, reason=reason, proposal_clearance=clear0, clearance=clear1)
         return out
 
-    def _check_numba(self, info: TensorDict, proposal: Tensor) -> dict[str, Tensor]:
+    def _check_numba(self, d: dict[str, Tensor], proposal: Tensor) -> dict[str, np.ndarray]:
+        """:meth:`check` by the compiled kernel (``action`` instead of ``heading``; status ``-1``: a proposal the
+        referee would refuse)."""
         from learngame.shield.kernels import shield_rows
 
         p = self.player == "pursuer"
-        x = info["x_p" if p else "x_e"]
+        x = d["x_p" if p else "x_e"]
         B = x.shape[0]
-        heading, status = np.empty((B, 2)), np.empty(B, np.int64)
+        action, status = np.empty((B, 2)), np.empty(B, np.int64)
         c0, c1 = np.empty(B), np.empty(B)
-        shield_rows(_np64(x), _np64(info["x_w0"]), _np64(info["rho_bar" if p else "rho"]), _np64(info["t"]),
-                    _np64(info["dt"]), _np64(info["u_c" if p else "v_c"]), _np64(info["r_o"]), _np64(proposal),
-                    float(self.settings.margin), int(self.settings.lookahead), TOL, EDGE, heading, status, c0, c1)
-        out = {"heading": heading, "status": status, "reason": (status != SAFE).astype(np.int64),
-               "proposal_clearance": c0, "clearance": c1}
-        return {k: torch.from_numpy(v).to(x.device) for k, v in out.items()}
+        t, dt = _np64(d["t"]), _np64(d["dt"])
+        shield_rows(_np64(x), _np64(d["x_w0"]), _np64(d["rho_bar" if p else "rho"]), t, dt,
+                    _np64(d["u_c" if p else "v_c"]), _np64(d["r_o"]), _np64(proposal), float(self.settings.margin),
+                    int(self.settings.lookahead), TOL, EDGE, action, status, c0, c1, SPEED_RTOL)
+        return {"action": action, "status": status, "reason": (status != SAFE).astype(np.int64),
+                "proposal_clearance": c0, "clearance": c1, "step": np.rint(t / dt).astype(np.int64)}
 
     # -- acting -------------------------------------------------------------------------------------------
     def act(self, info: TensorDict) -> TensorDict:
         return self.act_rows(info, None)
 
     def act_rows(self, info: TensorDict, rows: Tensor | None) -> TensorDict:
+        d = dict(info.items())
         if self.player == "pursuer":
-            extra = set(info.keys()) - set(PURSUER_KEYS)
+            extra = d.keys() - _PURSUER_KEYS
             if extra:
                 raise ValueError(f"shielded pursuer: information set holds keys outside I_P: {sorted(extra)}")
-        proposal = self._propose(info, rows)
-        res = self.check(info, proposal)
-        fallback = res["status"].clone()
-        if self.settings.fallback == "rhc" and self.expert is not None:
-            res, fallback = self._expert_fallback(info, rows, res, fallback)
-        like = info["x_p"]
-        speed = info["u_c" if self.player == "pursuer" else "v_c"].to(res["heading"].dtype)
-        action = (res["heading"] * speed.unsqueeze(-1)).to(like.dtype)
-        intervened = res["reason"] != 0
-        out = {"action": action, "proposal": proposal.to(like.dtype), "intervened": intervened,
-               "reason": res["reason"], "fallback": fallback,
-               "proposal_clearance": res["proposal_clearance"].to(like.dtype), "clearance": res["clearance"].to(like.dtype)}
-        if "risk" in res:
-            out["proposal_risk"], out["risk"] = res["proposal_risk"].to(like.dtype), res["risk"].to(like.dtype)
-        out = TensorDict(out, batch_size=info.batch_size, device=info.device)
+        inner_out = self._propose(info, rows)
+        raw = inner_out["action"]
+        like = d["x_p"]
+        cols = None
+        rhc = self.settings.fallback == "rhc" and self.expert is not None
+        if self._use_numba(d, raw):
+            cols = self._check_numba(d, raw)
+            if (cols["status"] < 0).any():  # the referee would refuse the proposal: its error names the inner strategy
+                check_strategy_action(self.inner, info, inner_out)
+                raise ActionError(f"{strategy_label(self.inner)} returned a velocity the referee refuses")
+            cols["fallback"], cols["intervened"] = cols.pop("status"), cols["reason"] != 0
+            out = {k: torch.from_numpy(v) for k, v in cols.items() if k != "step"}
+            out["proposal"] = raw
+            cols["proposal"] = _np64(raw)
+        else:
+            proposal = check_strategy_action(self.inner, info, inner_out)["action"]
+            t = self.check(info, proposal)
+            speed = d["u_c" if self.player == "pursuer" else "v_c"]
+            out = {"action": t["heading"] * speed.to(t["heading"].dtype).unsqueeze(-1), "proposal": proposal,
+                   "fallback": t.pop("status"), "intervened": t["reason"] != 0}
+            out.update((k, v) for k, v in t.items() if k != "heading")
+        if rhc and bool(out["intervened"].any()):
+            self._expert_fallback(info, rows, out)
+            cols = None
+        dev, dt = like.device, like.dtype
+        for k, v in out.items():
+            if v.is_floating_point() and v.dtype != dt:
+                out[k] = v.to(dt)
+            if v.device != dev:
+                out[k] = out[k].to(dev)
+        out = _tensordict(out, info.batch_size, info.device)
         if self.uses_memory:
-            idx = torch.arange(info.batch_size[0], device=like.device) if rows is None else rows.to(like.device)
-            self._prev = self._prev.index_copy(0, idx, action.detach().to(self._prev))
-        self._record(info, rows, out)
+            idx = torch.arange(info.batch_size[0], device=dev) if rows is None else rows.to(dev)
+            self._prev = self._prev.index_copy(0, idx, out["action"].detach().to(self._prev))
+        self._record(d, rows, out, cols)
         return out
 
-    def _expert_fallback(self, info: TensorDict, rows: Tensor | None, res: dict[str, Tensor],
-                         fallback: Tensor) -> tuple[dict[str, Tensor], Tensor]:
-        """``fallback: rhc``: ask the expert for the intervened rows only; check its command the same way."""
-        sub = (res["reason"] != 0).nonzero()[:, 0]
-        if sub.numel() == 0:
-            return res, fallback
+    def _expert_fallback(self, info: TensorDict, rows: Tensor | None, out: dict[str, Tensor]) -> None:
+        """``fallback: rhc``: ask the expert for the intervened rows only; check its command the same way (torch).
+        Updates ``out`` in place (``action``, ``fallback``, ``clearance``, ``risk``)."""
+        sub = out["intervened"].nonzero()[:, 0]
         sub_info = info[sub.to(info.device)]
         glob = sub if rows is None else rows[sub.to(rows.device)]
         exp = check_strategy_action(self.expert, sub_info, self.expert.act_rows(sub_info, glob.to(info.device)))
         r2 = self.check(sub_info, exp["action"])
-        res = dict(res)
-        for k in ("heading", "clearance") + (("risk",) if "risk" in res else ()):
-            res[k] = res[k].index_copy(0, sub.to(res[k].device), r2[k].to(res[k]))
-        code = torch.where(r2["status"] == SAFE, RHC, torch.where(r2["status"] == PROJECT, RHC_PROJECT, r2["status"]))
-        return res, fallback.index_copy(0, sub.to(fallback.device), code.to(fallback))
+        speed = sub_info["u_c" if self.player == "pursuer" else "v_c"].to(r2["heading"].dtype)
+        r2["action"] = r2["heading"] * speed.unsqueeze(-1)
+        r2["fallback"] = torch.where(r2["status"] == SAFE, RHC, torch.where(r2["status"] == PROJECT, RHC_PROJECT,
+                                                                           r2["status"]))
+        for k in ("action", "fallback", "clearance") + (("risk",) if "risk" in out else ()):
+            out[k] = out[k].index_copy(0, sub.to(out[k].device), r2[k].to(out[k]))
 
-    def _record(self, info: TensorDict, rows: Tensor | None, out: TensorDict) -> None:
-        B = info.batch_size[0]
+    def _record(self, d: dict[str, Tensor], rows: Tensor | None, out: TensorDict,
+                cols: dict[str, np.ndarray] | None) -> None:
+        """Count the decision of every row, log the interventions (``cols``: the numpy columns, when at hand)."""
+        B = out.batch_size[0]
         r = np.arange(B) if rows is None else rows.detach().cpu().numpy().astype(np.int64)
-        step = np.rint((info["t"] / info["dt"]).detach().cpu().numpy()).astype(np.int64)
-        inter = out["intervened"].cpu().numpy()
-        cols = {}
-        if self.log.keep_events and inter.any():
-            keys = ("reason", "fallback", "proposal", "action", "proposal_clearance", "clearance")
-            keys += ("proposal_risk", "risk") if "risk" in out.keys() else ()
-            cols = {k: out[k].detach().cpu().numpy() for k in keys}
-        self.log.add(r, step, inter, cols)
+        inter = out["intervened"].cpu().numpy() if cols is None else cols["intervened"]
+        if not inter.any():
+            self.log.add(r, r, inter, {})
+            return
+        step = cols["step"] if cols is not None else np.rint(_np64(d["t"].cpu()) / _np64(d["dt"].cpu())).astype(np.int64)
+        keys = ("reason", "fallback", "proposal", "action", "proposal_clearance", "clearance")
+        keys += ("proposal_risk", "risk") if "risk" in out.keys() else ()
+        if not self.log.keep_events:
+            keys = ()
+        src = cols if cols is not None else {k: _np64(out[k].cpu()) if out[k].is_floating_point() else out[k].cpu().numpy()
+                                             for k in keys}
+        self.log.add(r, step, inter, {k: src[k].copy() if k == "proposal" else src[k] for k in keys})
 
     def __repr__(self) -> str:
         s = self.settings
