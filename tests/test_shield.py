@@ -295,6 +295,10 @@ def test_shielded_evader_never_hits_the_obstacle_she_sees():
         assert int((res.outcome == Outcome.evader_collision).sum()) == 0
         assert float(res.final["clear_e"].min()) >= 0.02 - 1e-9  # the margin, at every referee sample
         assert e.log.summary()["interventions"] > 100
+    # between samples too (docs/shield.md: a margin m covers relative steps up to 2 sqrt(2 r_o m + m^2) = 0.35 m)
+    e = ShieldedStrategy("evader", _Into(), ShieldSettings())
+    res = rollout(params, PurePursuit(), e, mode="continuous")
+    assert int((res.outcome == Outcome.evader_collision).sum()) == 0 and float(res.final["clear_e"].min()) >= 0.0
 
 
 def test_shielded_pursuer_keeps_his_nominal_constraint_and_only_rho_mismatch_collisions_remain():
@@ -461,6 +465,18 @@ def test_bad_settings_fail_with_one_line_naming_them(player, spec, settings, mes
     with pytest.raises(ConfigError) as e:
         make_strategy(player, spec, settings)
     assert str(e.value).startswith(message) and "\n" not in str(e.value), str(e.value)
+
+
+def test_the_shield_suite_config_builds_every_entry():
+    from learngame.evaluation.config import load_suite
+    from learngame.evaluation.suite import resolve_entries
+
+    cfg = load_suite("shield")
+    cfg.validate()
+    entries = resolve_entries(cfg)
+    made = [e.make(cfg) for p in entries.values() for e in p.values()]
+    assert sum(isinstance(m, ShieldedStrategy) for m in made) == 4
+    assert {(c.a, c.b) for c in cfg.comparisons} >= {("shielded learned E_d (fine-tuned)", "learned E_d (fine-tuned)")}
 
 
 def test_shielded_entries_play_in_the_evaluation_harness():
