@@ -117,23 +117,35 @@ def _env(hx, hy, ax, ay, s, L):
 
 
 @njit(cache=True, error_model="numpy")
-def shield_rows(x, w0, rho, t, dt, speed, r_o, h0, margin, L, tol, edge, heading, status, clear0, clear1, rtol=-1.0):
+def shield_rows(x, w0, rho, t, dt, speed, r_o, h0, margin, L, tol, edge, heading, status, clear0, clear1, rtol=-1.0,
+                reason=None, step=None):
     """Every row of a batch (float64 arrays ``[B, 2]`` / ``[B]``; outputs written in place).
 
     ``heading`` receives the unit heading; with ``rtol >= 0`` it receives the command ``speed * heading`` instead,
     and a proposal that is not finite or more than ``rtol`` (relative) off the speed circle gets status ``-1``
-    (the referee's rule, :data:`learngame.game.referee.SPEED_RTOL`: the caller raises its error).
+    (the referee's rule, :data:`learngame.game.referee.SPEED_RTOL`: the caller raises its error). Optional
+    ``reason`` (int64: 1 where the proposal was replaced) and ``step`` (``round(t / dt)``) outputs. Returns the
+    numbers of refused rows and of replaced proposals.
     """
     ax, ay, s = np.empty(L), np.empty(L), np.empty(L)
     cx, cy, kap, nrm = np.empty(L), np.empty(L), np.empty(L), np.empty(L)
+    n_bad, n_replaced = 0, 0
     for b in range(x.shape[0]):
+        if step is not None:
+            step[b] = np.int64(np.rint(t[b] / dt[b]))
         if rtol >= 0.0:
             rel = abs((h0[b, 0] * h0[b, 0] + h0[b, 1] * h0[b, 1]) / (speed[b] * speed[b]) - 1.0)
             if not rel <= 2.0 * rtol:  # NaN fails too
                 status[b] = -1
+                n_bad += 1
                 continue
         hx, hy, st, c0, c1 = _row(x[b], w0[b], rho[b], t[b], dt[b], speed[b], r_o[b], h0[b, 0], h0[b, 1], margin,
                                   L, tol, edge, ax, ay, s, cx, cy, kap, nrm)
         if rtol >= 0.0:
             hx, hy = hx * speed[b], hy * speed[b]
         heading[b, 0], heading[b, 1], status[b], clear0[b], clear1[b] = hx, hy, st, c0, c1
+        if st != SAFE:
+            n_replaced += 1
+        if reason is not None:
+            reason[b] = 0 if st == SAFE else 1
+    return n_bad, n_replaced

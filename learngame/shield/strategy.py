@@ -157,6 +157,17 @@ class InterventionLog:
             self.decisions = np.concatenate([self.decisions, np.zeros(n - self.decisions.shape[0], np.int64)])
             self.interventions = np.concatenate([self.interventions, np.zeros(n - self.interventions.shape[0], np.int64)])
 
+    def count(self, rows: int | np.ndarray) -> None:
+        """One call without interventions: rows ``0..B-1`` (an int ``B``) or the given rows decided once each."""
+        if isinstance(rows, int):
+            if rows == self.decisions.shape[0]:
+                self.decisions += 1
+                return
+            rows = np.arange(rows)
+        if rows.size:
+            self._grow(int(rows.max()) + 1)
+        self.decisions[rows] += 1
+
     def add(self, rows: np.ndarray, step: np.ndarray, intervened: np.ndarray, columns: dict[str, np.ndarray]) -> None:
         """One call: ``rows [M]`` decided at ``step [M]``; ``columns`` hold the other event fields ``[M, ...]``."""
         if rows.size:
@@ -221,7 +232,7 @@ def _np64(x: Tensor) -> np.ndarray:
     """A float64, C-contiguous numpy view (a copy only where needed) of a CPU tensor, for the kernel."""
     if x.dtype != torch.float64 or x.requires_grad:
         x = x.detach().to(torch.float64)
-    a = x.cpu().numpy()
+    a = x.numpy()  # CPU only: the numba backend runs for CPU tensors
     return a if a.flags.c_contiguous else np.ascontiguousarray(a)
 
 
@@ -313,22 +324,22 @@ class ShieldedStrategy(Strategy):
         out.update(heading=heading, status=status, reason=reason, proposal_clearance=clear0, clearance=clear1)
         return out
 
-    def _check_numba(self, d: dict[str, Tensor], proposal: Tensor) -> dict[str, np.ndarray]:
-        """:meth:`check` by the compiled kernel (``action`` instead of ``heading``; status ``-1``: a proposal the
-        referee would refuse)."""
+    def _check_numba(self, d: dict[str, Tensor], proposal: Tensor) -> tuple[dict[str, np.ndarray], int, int]:
+        """:meth:`check` by the compiled kernel: numpy columns (``action`` instead of ``heading``; status ``-1``: a
+        proposal the referee would refuse), and the numbers of refused and of replaced proposals."""
         from learngame.shield.kernels import shield_rows
 
         p = self.player == "pursuer"
         x = d["x_p" if p else "x_e"]
         B = x.shape[0]
-        action, status = np.empty((B, 2)), np.empty(B, np.int64)
+        action, status, reason, step = np.empty((B, 2)), np.empty(B, np.int64), np.empty(B, np.int64), np.empty(B, np.int64)
         c0, c1 = np.empty(B), np.empty(B)
-        t, dt = _np64(d["t"]), _np64(d["dt"])
-        shield_rows(_np64(x), _np64(d["x_w0"]), _np64(d["rho_bar" if p else "rho"]), t, dt,
-                    _np64(d["u_c" if p else "v_c"]), _np64(d["r_o"]), _np64(proposal), float(self.settings.margin),
-                    int(self.settings.lookahead), TOL, EDGE, action, status, c0, c1, SPEED_RTOL)
-        return {"action": action, "status": status, "reason": (status != SAFE).astype(np.int64),
-                "proposal_clearance": c0, "clearance": c1, "step": np.rint(t / dt).astype(np.int64)}
+        n_bad, n_rep = shield_rows(
+            _np64(x), _np64(d["x_w0"]), _np64(d["rho_bar" if p else "rho"]), _np64(d["t"]), _np64(d["dt"]),
+            _np64(d["u_c" if p else "v_c"]), _np64(d["r_o"]), _np64(proposal), float(self.settings.margin),
+            int(self.settings.lookahead), TOL, EDGE, action, status, c0, c1, SPEED_RTOL, reason, step)
+        return ({"action": action, "fallback": status, "reason": reason, "proposal_clearance": c0, "clearance": c1,
+                 "step": step}, n_bad, n_rep)
 
     # -- acting -------------------------------------------------------------------------------------------
     def act(self, info: TensorDict) -> TensorDict:
@@ -346,14 +357,15 @@ class ShieldedStrategy(Strategy):
         cols = None
         rhc = self.settings.fallback == "rhc" and self.expert is not None
         if self._use_numba(d, raw):
-            cols = self._check_numba(d, raw)
-            if (cols["status"] < 0).any():  # the referee would refuse the proposal: its error names the inner strategy
+            cols, n_bad, n_rep = self._check_numba(d, raw)
+            if n_bad:  # the referee would refuse the proposal: its error names the inner strategy
                 check_strategy_action(self.inner, info, inner_out)
                 raise ActionError(f"{strategy_label(self.inner)} returned a velocity the referee refuses")
-            cols["fallback"], cols["intervened"] = cols.pop("status"), cols["reason"] != 0
+            cols["intervened"] = cols["reason"] != 0 if n_rep else np.zeros(len(cols["reason"]), bool)
             out = {k: torch.from_numpy(v) for k, v in cols.items() if k != "step"}
             out["proposal"] = raw
             cols["proposal"] = _np64(raw)
+            cols["n"] = n_rep
         else:
             proposal = check_strategy_action(self.inner, info, inner_out)["action"]
             t = self.check(info, proposal)
@@ -365,11 +377,12 @@ class ShieldedStrategy(Strategy):
             self._expert_fallback(info, rows, out)
             cols = None
         dev, dt = like.device, like.dtype
-        for k, v in out.items():
-            if v.is_floating_point() and v.dtype != dt:
-                out[k] = v.to(dt)
-            if v.device != dev:
-                out[k] = out[k].to(dev)
+        if cols is None or dt != torch.float64:  # the kernel's columns are float64 CPU tensors already
+            for k, v in out.items():
+                if v.is_floating_point() and v.dtype != dt:
+                    out[k] = v.to(dt)
+                if v.device != dev:
+                    out[k] = out[k].to(dev)
         out = _tensordict(out, info.batch_size, info.device)
         if self.uses_memory:
             idx = torch.arange(info.batch_size[0], device=dev) if rows is None else rows.to(dev)
@@ -396,10 +409,13 @@ class ShieldedStrategy(Strategy):
                 cols: dict[str, np.ndarray] | None) -> None:
         """Count the decision of every row, log the interventions (``cols``: the numpy columns, when at hand)."""
         B = out.batch_size[0]
+        if cols is not None and not cols["n"]:  # nothing replaced: count the decisions only
+            self.log.count(B if rows is None else rows.detach().cpu().numpy())
+            return
         r = np.arange(B) if rows is None else rows.detach().cpu().numpy().astype(np.int64)
         inter = out["intervened"].cpu().numpy() if cols is None else cols["intervened"]
         if not inter.any():
-            self.log.add(r, r, inter, {})
+            self.log.count(r)
             return
         step = cols["step"] if cols is not None else np.rint(_np64(d["t"].cpu()) / _np64(d["dt"].cpu())).astype(np.int64)
         keys = ("reason", "fallback", "proposal", "action", "proposal_clearance", "clearance")
