@@ -82,7 +82,8 @@ def _paired(a: torch.Tensor, b: torch.Tensor, S: int, K: int, seed: int) -> dict
             "ci95": [d["lo"], d["hi"]], "mcnemar_p": m["p"], "discordant": m["n10"] + m["n01"]}
 
 
-def _interventions(strat, S: int, K: int, seed: int) -> dict:
+def _interventions(strat, S: int, K: int, seed: int) -> tuple[dict, object]:
+    """Intervention rate of a shielded strategy over its ``S K`` episode rows (cluster bootstrap), and its events."""
     c = strat.log.counts()
     dec, inter = c["decisions"].numpy().reshape(S, K).sum(1), c["interventions"].numpy().reshape(S, K).sum(1)
     ev = strat.log.events()

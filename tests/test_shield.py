@@ -515,3 +515,19 @@ def test_a_bad_proposal_is_refused_naming_the_wrapped_strategy(backend, value):
     s = ShieldedStrategy("pursuer", inner, ShieldSettings(backend=backend))
     with pytest.raises(ActionError, match="pursuer strategy 'my_policy'"):
         s.act(pursuer_info(initial_state(params), params))
+
+
+def test_risk_budget_in_closed_loop():
+    """A shielded pursuer with a budget on his look-ahead risk: the proposals over it are replaced by headings
+    within it (reason bit 2), and the risk the harness would see comes with the record."""
+    params = _scenes(8, 13, Q=2.0)
+    s = make_strategy("pursuer", "shielded:pure_pursuit", {"risk_budget": 0.5, "risk_grid": 120})
+    res = rollout(params, s, Flee(), steps=25, record=Record(outputs=("pursuer",)))
+    out = res.decisions["pursuer", "out"]
+    over = out["proposal_risk"] > 0.5
+    assert bool(over.any()) and torch.equal(out["reason"] >= 2, over)
+    fixed = over & (out["fallback"] == PROJECT)
+    assert bool(fixed.any()) and bool((out["risk"][fixed] <= 0.5 + 1e-12).all())
+    assert bool((out["clearance"][out["intervened"]] >= 0.02 - 1e-9).all())
+    ev = s.log.events()
+    assert {"proposal_risk", "risk"} <= set(ev.keys()) and ev.shape[0] == int(out["intervened"].sum())

@@ -232,7 +232,9 @@ def _np64(x: Tensor) -> np.ndarray:
     """A float64, C-contiguous numpy view (a copy only where needed) of a CPU tensor, for the kernel."""
     if x.dtype != torch.float64 or x.requires_grad:
         x = x.detach().to(torch.float64)
-    a = x.numpy()  # CPU only: the numba backend runs for CPU tensors
+    if x.device.type != "cpu":  # backend: numba forced on another device
+        x = x.cpu()
+    a = x.numpy()
     return a if a.flags.c_contiguous else np.ascontiguousarray(a)
 
 
@@ -377,7 +379,7 @@ class ShieldedStrategy(Strategy):
             self._expert_fallback(info, rows, out)
             cols = None
         dev, dt = like.device, like.dtype
-        if cols is None or dt != torch.float64:  # the kernel's columns are float64 CPU tensors already
+        if cols is None or dt != torch.float64 or dev.type != "cpu":  # the kernel's columns are float64 CPU tensors
             for k, v in out.items():
                 if v.is_floating_point() and v.dtype != dt:
                     out[k] = v.to(dt)
