@@ -210,13 +210,20 @@ def main(argv: list[str] | None = None) -> int:
             pb = sample_params(DistributionConfig(), ScenarioConfig(t_max=12.0), args.batch,
                                torch.Generator().manual_seed(args.seed + 1), dtype=torch.float64)
             brow = {"player": player, "batch": args.batch, "load": " / ".join(f"{x:.1f}" for x in os.getloadavg())}
-            for name, strat in (("policy", make_strategy(player, f"checkpoint:{ckpt}")),
-                                ("shielded", _shielded(player, ckpt, "auto", args.margin, args.lookahead)[0]),
-                                ("shielded_torch", _shielded(player, ckpt, "torch", args.margin, args.lookahead)[0])):
-                summ = _play(player, strat, cfg["opponent"](), pb, args.decisions).latency[player].summary()
-                brow[name] = {"decision_us_median": summ["decision_s_median"] * 1e6,
+            summ = _play(player, make_strategy(player, f"checkpoint:{ckpt}"), cfg["opponent"](), pb,
+                         args.decisions).latency[player].summary()
+            brow["policy"] = {"decision_us_median": summ["decision_s_median"] * 1e6,
                               "decision_us_p95": summ["decision_s_p95"] * 1e6, "calls": summ["calls"]}
-            brow["shield_added_per_decision_us"] = brow["shielded"]["decision_us_median"] - brow["policy"]["decision_us_median"]
+            for name, backend in (("shielded", "auto"), ("shielded_torch", "torch")):
+                s, inner = _shielded(player, ckpt, backend, args.margin, args.lookahead)
+                lat = _play(player, s, cfg["opponent"](), pb, args.decisions).latency[player]
+                n = np.asarray(lat.rows, dtype=float)
+                tot, own = np.asarray(lat.seconds) / n, (np.asarray(lat.seconds) - np.asarray(inner.seconds)) / n
+                brow[name] = {"decision_us_median": float(np.median(tot) * 1e6),
+                              "decision_us_p95": float(np.quantile(tot, 0.95) * 1e6), "calls": int(n.size),
+                              "added_us_median": float(np.median(own) * 1e6),
+                              "added_us_p95": float(np.quantile(own, 0.95) * 1e6)}
+            brow["shield_added_per_decision_us"] = brow["shielded"]["added_us_median"]
             rows.append(brow)
             print(json.dumps(brow), flush=True)
     print("\n| player | batch-1 expert median / p95 (us) | policy | shielded policy | shield added (all / intervened / passed) "
@@ -238,12 +245,15 @@ def main(argv: list[str] | None = None) -> int:
               f"{ci('ratio_expert_over_shielded_total_ci95')} | {peer} |")
     batched = [r for r in rows if r["batch"] != 1]
     if batched:
-        print("\n| player | batch | policy us/decision | shielded (numba) | shielded (torch) | shield added us/decision |")
+        print("\n| player | batch | policy us/decision | shielded policy (numba / torch) | shield added us/decision "
+              "median / p95 (numba) | (torch) |")
         print("|---|---|---|---|---|---|")
         for r in batched:
+            sn, st = r["shielded"], r["shielded_torch"]
             print(f"| {r['player']} | {r['batch']} | {r['policy']['decision_us_median']:.3g} | "
-                  f"{r['shielded']['decision_us_median']:.3g} | {r['shielded_torch']['decision_us_median']:.3g} | "
-                  f"{r['shield_added_per_decision_us']:.3g} |")
+                  f"{sn['decision_us_median']:.3g} / {st['decision_us_median']:.3g} | "
+                  f"{sn['added_us_median']:.3g} / {sn['added_us_p95']:.3g} | "
+                  f"{st['added_us_median']:.3g} / {st['added_us_p95']:.3g} |")
     if args.out:
         Path(args.out).write_text(json.dumps(rows, indent=2) + "\n")
     return 0

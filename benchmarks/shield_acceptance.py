@@ -39,7 +39,7 @@ from learngame.evaluation import metrics as M  # noqa: E402
 from learngame.evaluation.config import load_suite  # noqa: E402
 from learngame.evaluation.suite import build_scenarios  # noqa: E402
 from learngame.game.events import Outcome  # noqa: E402
-from learngame.rollout import RowSplit, rollout  # noqa: E402
+from learngame.rollout import Record, RowSplit, rollout  # noqa: E402
 from learngame.shield import ConstraintMonitor, collision_causes  # noqa: E402
 from learngame.shield.strategy import FALLBACK_NAMES  # noqa: E402
 from learngame.strategies.registry import make_strategy  # noqa: E402
@@ -186,6 +186,56 @@ def pursuer_rows(params, S: int, K: int, args) -> list[dict]:
     return rows
 
 
+def figures(params, folder: Path, args) -> list[str]:
+    """One episode each where the shield changes the outcome: the learned E_d (DAgger) evader against the
+    fine-tuned pursuer (she hits the obstacle unshielded), the learned pursuer (DAgger) against E_o (he enters
+    his nominal obstacle unshielded); unshielded and shielded side by side, interventions marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from learngame.plots import episode_figure
+
+    folder.mkdir(parents=True, exist_ok=True)
+    cases = [("evader", EVADERS["learned E_d (DAgger)"], "checkpoint:checkpoints/pursuer_risk_finetuned.pt",
+              Outcome.evader_collision, "ed_dagger_vs_finetuned_p"),
+             ("pursuer", PURSUERS["learned P (DAgger)"], "rhc", Outcome.pursuer_collision, "p_dagger_vs_eo")]
+    written = []
+    for player, ckpt, opp, bad, stem in cases:
+        def play(p, shielded, record=False, ckpt=ckpt, player=player, opp=opp):
+            me = _shield(player, ckpt, args) if shielded else make_strategy(player, f"checkpoint:{ckpt}")
+            other = make_strategy("evader" if player == "pursuer" else "pursuer", opp)
+            pair = (me, other) if player == "pursuer" else (other, me)
+            rec = Record(state=True, outputs=(player,)) if record else None
+            mon = ConstraintMonitor(p)
+            return rollout(p, *pair, record=rec, observers=[mon]), mon
+        (base, mon_b), (shl, _) = play(params, False), play(params, True)
+        hit = (base.outcome == bad) & (shl.outcome != bad)
+        if player == "pursuer":
+            hit &= collision_causes(base.outcome, mon_b)["nominal_constraint"]
+        idx = hit.nonzero()[:, 0]
+        if idx.numel() == 0:
+            continue
+        e = int(idx[0])
+        one = params[e:e + 1]
+        for shielded in (False, True):
+            res, _ = play(one, shielded, record=True)
+            fr = res.frames()
+            who = "evader" if player == "evader" else "pursuer"
+            fig = episode_figure(fr, one, 0, risk=False, title=f"{'shielded' if shielded else 'unshielded'} "
+                                 f"{Path(ckpt).stem} ({who}), episode {e}: {Outcome(int(res.outcome[0])).name}")
+            if shielded:
+                iv = fr[who, "intervened"][0] & fr["valid"][0]
+                pos = fr["x_e" if who == "evader" else "x_p"][0][iv].numpy()
+                ax = fig.axes[0]
+                ax.scatter(pos[:, 0], pos[:, 1], marker="x", s=18, color="tab:orange", zorder=5,
+                           label=f"shield intervened ({int(iv.sum())} decisions)")
+                ax.legend(loc="upper left", fontsize=7, frameon=False)
+            path = folder / f"{stem}_{'shielded' if shielded else 'unshielded'}.png"
+            fig.savefig(path, dpi=110)
+            written.append(str(path))
+    return written
+
+
 def _ci(x: dict) -> str:
     return f"{x['rate']:.3f} [{x['ci95'][0]:.3f}, {x['ci95'][1]:.3f}]"
 
@@ -204,6 +254,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="bootstrap seed")
     ap.add_argument("--progress", action="store_true")
     ap.add_argument("--out", metavar="FILE")
+    ap.add_argument("--figures", metavar="DIR", help="also draw episodes where the shield changes the outcome")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     os.chdir(ROOT)  # checkpoint paths are relative to the repository
@@ -217,6 +268,8 @@ def main(argv: list[str] | None = None) -> int:
         rows += evader_rows(params, S, K, args)
     if "pursuer" in args.players:
         rows += pursuer_rows(params, S, K, args)
+    if args.figures:
+        print("figures:", ", ".join(figures(params, Path(args.figures), args)))
     meta = {"suite": cfg.name, "seed": cfg.seed, "scenarios": S, "K": K, "episodes": S * K, "margin": args.margin,
             "lookahead": args.lookahead, "fallback": args.fallback, "load_at_start": load,
             "wall_s": time.perf_counter() - t0}
