@@ -52,10 +52,14 @@ def S_g_polar(x_p: Tensor, x_w_nom: Tensor, rho_bar: Tensor, t: Tensor | float) 
 def constraint_sensitivity(
     x_p: Tensor, x_w_nom: Tensor, rho_bar: Tensor, t: Tensor | float, polar: Tensor | bool
 ) -> Tensor:
-    """``S_g`` in the parametrisation selected per instance by ``polar [...]`` (bool)."""
+    """``S_g`` in the parametrisation selected per instance by ``polar [...]`` (bool).
+
+    Eager calls skip the polar formulas when no instance is polar; traced, compiled and exported programs
+    (TorchScript, ``torch.export``, ONNX) always evaluate both, since a data-dependent branch would be frozen
+    into them."""
     polar = torch.as_tensor(polar, device=x_p.device)
     cart = S_g_cartesian(x_p, x_w_nom, t)
-    if not bool(polar.any()):
+    if not (torch.jit.is_tracing() or torch.compiler.is_compiling()) and not bool(polar.any()):
         return cart
     pol = S_g_polar(x_p, x_w_nom, rho_bar, t)
     return torch.where(polar[..., None, None], pol, cart)

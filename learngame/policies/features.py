@@ -103,12 +103,14 @@ def from_frame(w: Tensor, e: Tensor) -> Tensor:
     return torch.stack([w[..., 0] * e[..., 0] - w[..., 1] * e[..., 1], w[..., 0] * e[..., 1] + w[..., 1] * e[..., 0]], -1)
 
 
-def _pursuer_columns(info: TensorDict, los: bool) -> Tensor:
-    """Pursuer features from ``I_P`` only, in world axes or (``los``) in his line-of-sight frame."""
-    info = info.select(*PURSUER_KEYS)
-    x_p, x_e, t, r_o = info["x_p"], info["x_e"], info["t"], info["r_o"]
-    rho_bar, Q, polar = info["rho_bar"], info["Q"], info["polar"]
-    x_w_nom = nominal_obstacle(info["x_w0"], rho_bar, t)
+def pursuer_columns(
+    x_p: Tensor, x_e: Tensor, x_w0: Tensor, rho_bar: Tensor, t: Tensor, u_c: Tensor, v_c: Tensor, eps: Tensor,
+    r_o: Tensor, dt: Tensor, Q: Tensor, polar: Tensor, los: bool = False,
+) -> Tensor:
+    """Pursuer features from the tensors of ``I_P`` (arguments named like :data:`PURSUER_KEYS`), in world
+    axes or (``los``) in his line-of-sight frame. The one implementation behind :func:`pursuer_features`,
+    :func:`pursuer_features_los` and the packed fast path (:mod:`learngame.policies.fast`)."""
+    x_w_nom = nominal_obstacle(x_w0, rho_bar, t)
     dist_e, e = _unit(x_e - x_p)
     dist_w, _ = _unit(x_w_nom - x_p)
     S_gamma = pursuer_rcs(x_p, x_w_nom, rho_bar, t, r_o, polar).squeeze(-2)  # [..., 2] (q = 1)
@@ -125,19 +127,21 @@ def _pursuer_columns(info: TensorDict, los: bool) -> Tensor:
         head, vec = [x_e - x_p, dist_e.unsqueeze(-1), e], lambda v: v
     cols = head + [
         vec(x_w_nom - x_p), (dist_w - r_o).unsqueeze(-1), vec(rho_bar),
-        torch.stack([t, r_o, info["eps"], info["u_c"], info["v_c"], info["dt"]], dim=-1),
+        torch.stack([t, r_o, eps, u_c, v_c, dt], dim=-1),
         Q.flatten(-2)[..., [0, 1, 3]], mask, polar.to(x_p.dtype).unsqueeze(-1),
         S_gamma, torch.stack([g_nom, rate], dim=-1),
     ]
     return torch.cat(cols, dim=-1)
 
 
-def _evader_columns(info: TensorDict, los: bool) -> Tensor:
-    """Evader features from ``I_E`` only, in world axes or (``los``) in her line-of-sight frame."""
-    info = info.select(*EVADER_KEYS)
-    x_p, x_e, t, r_o = info["x_p"], info["x_e"], info["t"], info["r_o"]
-    x_w = true_obstacle(info["x_w0"], info["rho"], t)
-    x_w_nom = nominal_obstacle(info["x_w0"], info["rho_bar"], t)
+def evader_columns(
+    x_p: Tensor, x_e: Tensor, x_w0: Tensor, rho_bar: Tensor, t: Tensor, u_c: Tensor, v_c: Tensor, eps: Tensor,
+    r_o: Tensor, dt: Tensor, rho: Tensor, los: bool = False,
+) -> Tensor:
+    """Evader features from the tensors of ``I_E`` (arguments named like :data:`EVADER_KEYS`), in world axes
+    or (``los``) in her line-of-sight frame; behind :func:`evader_features` and the packed fast path."""
+    x_w = true_obstacle(x_w0, rho, t)
+    x_w_nom = nominal_obstacle(x_w0, rho_bar, t)
     dist_p, e = _unit(x_p - x_e)
     if los:
         cols, vec = [dist_p.unsqueeze(-1)], lambda v: to_frame(v, e)
@@ -147,10 +151,26 @@ def _evader_columns(info: TensorDict, los: bool) -> Tensor:
         d = a - b
         cols += [vec(d), (torch.linalg.vector_norm(d, dim=-1) - r_o).unsqueeze(-1)]
     cols += [
-        vec(info["rho"]), vec(info["rho_bar"]),
-        torch.stack([t, r_o, info["eps"], info["u_c"], info["v_c"], info["dt"]], dim=-1),
+        vec(rho), vec(rho_bar),
+        torch.stack([t, r_o, eps, u_c, v_c, dt], dim=-1),
     ]
     return torch.cat(cols, dim=-1)
+
+
+COLUMNS: dict[str, Callable[..., Tensor]] = {"pursuer": pursuer_columns, "evader": evader_columns}
+"""Tensor-level feature function of each player (keyword arguments: the information-set keys, ``los``)."""
+
+
+def _pursuer_columns(info: TensorDict, los: bool) -> Tensor:
+    """Pursuer features from ``I_P`` only: exactly the keys of :data:`PURSUER_KEYS` are read."""
+    info = info.select(*PURSUER_KEYS)
+    return pursuer_columns(**{k: info[k] for k in PURSUER_KEYS}, los=los)
+
+
+def _evader_columns(info: TensorDict, los: bool) -> Tensor:
+    """Evader features from ``I_E`` only: exactly the keys of :data:`EVADER_KEYS` are read."""
+    info = info.select(*EVADER_KEYS)
+    return evader_columns(**{k: info[k] for k in EVADER_KEYS}, los=los)
 
 
 def pursuer_features(info: TensorDict) -> Tensor:

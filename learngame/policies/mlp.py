@@ -126,44 +126,25 @@ class HeadingPolicy(nn.Module):
         return TensorDictModule(self, in_keys=[in_key], out_keys=[out_key])
 
 
-class PolicyStrategy(Strategy):
-    """A learned feedback strategy: ``info -> features -> heading -> speed * heading``.
+class MemoryRows:
+    """Per-episode-row memory of a policy's own previous command (for policies with ``memory``).
 
-    A ``los`` network's heading is in the line-of-sight frame and is rotated back to the world axes here.
-
-    ``speed`` is ``info["u_c"]`` for the pursuer and ``info["v_c"]`` for the evader. The features come from
-    :mod:`learngame.policies.features`, which read only the player's information set. ``act`` runs without
-    autograd unless ``differentiable=True``. The action has the info set's dtype and device.
-
-    A network with ``memory`` also reads the player's previous command: :meth:`act_rows` keeps it per
-    episode row (cleared by :meth:`reset` and at ``t == 0``); :meth:`act_given` takes it explicitly.
+    :meth:`act_rows` keeps the previous command per row (cleared by :meth:`reset` and at ``t == 0``) and calls
+    ``act_given(info, prev)``; memoryless policies go straight to ``act_given(info)``. Shared by
+    :class:`PolicyStrategy`, the fast path and the exported programs' strategies.
     """
 
-    def __init__(
-        self, net: HeadingPolicy, player: str, header: dict | None = None, differentiable: bool = False
-    ) -> None:
-        if player not in ("pursuer", "evader"):
-            raise ValueError(f"player must be 'pursuer' or 'evader', got {player!r}")
-        net.check_player(player)
-        self.net = net
-        self.player = player  # type: ignore[misc]  # per-instance: one class serves both players
-        self.header = dict(header or {})
-        self.differentiable = differentiable
-        self._prev: Tensor | None = None  # previous command per episode row (NaN: none yet)
+    _prev: Tensor | None = None
 
     @property
-    def device(self) -> torch.device:
-        return self.net.obs_mean.device
+    def uses_memory(self) -> bool:  # pragma: no cover - overridden
+        return False
 
-    @property
-    def uses_memory(self) -> bool:
-        return self.net.cfg.memory
+    def _init_memory(self) -> None:
+        self._prev = None  # previous command per episode row (NaN: none yet)
 
-    def features(self, info: TensorDict, prev_action: Tensor | None = None) -> Tensor:
-        """The network's input for ``info`` (see :func:`learngame.policies.features.policy_inputs`)."""
-        if self.uses_memory and prev_action is None:
-            prev_action = torch.full(info["x_p"].shape, torch.nan, dtype=info["x_p"].dtype, device=info["x_p"].device)
-        return policy_inputs(self.player, info, self.net.cfg.features, prev_action if self.uses_memory else None)
+    def act_given(self, info: TensorDict, prev_action: Tensor | None = None) -> TensorDict:  # pragma: no cover
+        raise NotImplementedError
 
     def reset(self, info: TensorDict, mask: Tensor | None = None) -> None:
         if mask is None or self._prev is None:
@@ -192,6 +173,46 @@ class PolicyStrategy(Strategy):
         out = self.act_given(info, prev)
         self._prev = self._prev.index_copy(0, idx, out["action"].detach().to(self._prev))
         return out
+
+
+class PolicyStrategy(MemoryRows, Strategy):
+    """A learned feedback strategy: ``info -> features -> heading -> speed * heading``.
+
+    A ``los`` network's heading is in the line-of-sight frame and is rotated back to the world axes here.
+
+    ``speed`` is ``info["u_c"]`` for the pursuer and ``info["v_c"]`` for the evader. The features come from
+    :mod:`learngame.policies.features`, which read only the player's information set. ``act`` runs without
+    autograd unless ``differentiable=True``. The action has the info set's dtype and device.
+
+    A network with ``memory`` also reads the player's previous command: :meth:`act_rows` keeps it per
+    episode row (cleared by :meth:`reset` and at ``t == 0``); :meth:`act_given` takes it explicitly.
+    """
+
+    def __init__(
+        self, net: HeadingPolicy, player: str, header: dict | None = None, differentiable: bool = False
+    ) -> None:
+        if player not in ("pursuer", "evader"):
+            raise ValueError(f"player must be 'pursuer' or 'evader', got {player!r}")
+        net.check_player(player)
+        self.net = net
+        self.player = player  # type: ignore[misc]  # per-instance: one class serves both players
+        self.header = dict(header or {})
+        self.differentiable = differentiable
+        self._init_memory()
+
+    @property
+    def device(self) -> torch.device:
+        return self.net.obs_mean.device
+
+    @property
+    def uses_memory(self) -> bool:
+        return self.net.cfg.memory
+
+    def features(self, info: TensorDict, prev_action: Tensor | None = None) -> Tensor:
+        """The network's input for ``info`` (see :func:`learngame.policies.features.policy_inputs`)."""
+        if self.uses_memory and prev_action is None:
+            prev_action = torch.full(info["x_p"].shape, torch.nan, dtype=info["x_p"].dtype, device=info["x_p"].device)
+        return policy_inputs(self.player, info, self.net.cfg.features, prev_action if self.uses_memory else None)
 
     def act_given(self, info: TensorDict, prev_action: Tensor | None = None) -> TensorDict:
         """The command for ``info`` given the previous one (``[B, 2]``, NaN rows = none; memory nets only)."""
