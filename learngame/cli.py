@@ -30,6 +30,8 @@ COMMANDS = {
     "distill": ("distill", "distil neural policies from the experts (BC / DAgger)"),
     "evaluate": ("evaluate", "evaluate strategies against each other (paired, Monte Carlo, intervals, report)"),
     "finetune": ("finetune", "fine-tune distilled policies through differentiable rollouts (RCS risk penalty)"),
+    "export": ("export", "export a policy checkpoint as an ONNX / TorchScript / torch.export program"),
+    "configs": ("configs", "list the shipped configs and checkpoints (names usable as --config / checkpoint:)"),
 }
 
 

@@ -589,6 +589,10 @@ def load_yaml(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict[str, Any]
     :data:`MAX_INHERIT_DEPTH`.
     """
     path = Path(path)
+    if not path.exists():  # a shipped config by name (paper/DOC_colli) or by its configs/... path
+        from learngame.resources import find
+
+        path = find("configs", path) or path
     if path.is_dir():
         raise ConfigError(f"{path}: is a folder, not a config file")
     if not path.is_file():

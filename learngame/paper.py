@@ -30,13 +30,14 @@ from tensordict import TensorDict
 from learngame.config import ConfigError, GameConfig, load_game_config
 from learngame.game.dynamics import nominal_obstacle
 from learngame.game.events import EVENTS, Outcome
+from learngame.resources import data_dir
 from learngame.scenario import dtype_of, scenario_params
 from learngame.simulate import simulate, summarize
 from learngame.strategies.base import Strategy
 from learngame.strategies.registry import make_strategy
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs" / "paper"
-"""Where the eight case files live (``configs/paper`` at the repository root)."""
+CONFIG_DIR = data_dir("configs") / "paper"
+"""Where the eight case files live (``configs/paper`` at the repository root, or in the installed package)."""
 
 OUTCOMES = EVENTS
 """The outcome vocabulary of the table, the JSON and the figures: the referee's names."""

@@ -252,11 +252,14 @@ def load_finetune_config(path: str | Path | None, overrides: list[str] | None = 
 
 
 def checkpoint_path(spec: str) -> Path:
-    """The file of a ``checkpoint:PATH`` spec: PATH, else PATH under the repository root."""
+    """The file of a ``checkpoint:PATH`` spec: PATH, else PATH under the repository root, else a shipped
+    checkpoint of that name or path (:mod:`learngame.resources`)."""
+    from learngame.resources import resolve_checkpoint
+
     p = Path(spec.split(":", 1)[1])
-    if p.is_absolute() or p.exists() or not (REPO_ROOT / p).exists():
+    if p.is_absolute() or p.exists():
         return p
-    return REPO_ROOT / p
+    return REPO_ROOT / p if (REPO_ROOT / p).exists() else resolve_checkpoint(p)
 
 
 def make_player(who: str, side: SideConfig, scenario: ScenarioConfig, device: str) -> Strategy:

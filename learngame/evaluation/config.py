@@ -31,12 +31,13 @@ from learngame.config import (
     _validate_Q,
     load_config,
 )
+from learngame.resources import data_dir
 
 PLAYERS = ("pursuer", "evader")
 INFORMED = "informed:"
 ENTRY_KEYS = ("name", "Q", "uncertainty")
 """Keys of a ``SPEC@key=value`` option that go to the entry itself (every other key is a strategy setting)."""
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "eval"
+CONFIG_DIR = data_dir("configs") / "eval"
 """``configs/eval`` at the repository root (``default.yaml``, ``quick.yaml``, ``full.yaml``)."""
 
 

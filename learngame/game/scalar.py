@@ -40,11 +40,13 @@ def S_g_cartesian(x_p_1, x_p_2, x_w_1, x_w_2, t):
 @njit(cache=True, error_model="numpy")
 def S_g_polar(x_p_1, x_p_2, x_w_1, x_w_2, rho_bar_1, rho_bar_2, t):
     """Sensitivity to the obstacle's (speed, heading) (:func:`learngame.game.sensitivity.S_g_polar`, eqs.
-    Sg_speed, Sg_heading), at ``|rho_bar|, psi = atan2(rho_bar_2, rho_bar_1)``."""
+    Sg_speed, Sg_heading), at ``|rho_bar|`` and ``(cos psi, sin psi) = rho_bar / |rho_bar|`` (psi = 0 at rest)."""
     d1, d2 = x_p_1 - x_w_1, x_p_2 - x_w_2
     speed = math.sqrt(rho_bar_1 * rho_bar_1 + rho_bar_2 * rho_bar_2)
-    psi = math.atan2(rho_bar_2, rho_bar_1)
-    c, s = math.cos(psi), math.sin(psi)
+    if speed > 0.0:
+        c, s = rho_bar_1 / speed, rho_bar_2 / speed
+    else:
+        c, s = 1.0, 0.0
     return 2.0 * t * (d2 * s + d1 * c), 2.0 * speed * t * (d2 * c - d1 * s)
 
 

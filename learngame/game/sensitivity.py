@@ -42,8 +42,12 @@ def S_g_polar(x_p: Tensor, x_w_nom: Tensor, rho_bar: Tensor, t: Tensor | float) 
     t = torch.as_tensor(t, dtype=x_p.dtype, device=x_p.device)
     d = x_p - x_w_nom
     speed = torch.linalg.vector_norm(rho_bar, dim=-1)
-    psi = torch.atan2(rho_bar[..., 1], rho_bar[..., 0])
-    c, s = torch.cos(psi), torch.sin(psi)
+    # cos psi, sin psi of psi = atan2(rho_bar_2, rho_bar_1) as rho_bar / |rho_bar| (psi = 0 at rho_bar = 0): no
+    # transcendental functions, and exportable (ONNX Runtime has no float64 Atan)
+    moving = speed > 0
+    safe = torch.where(moving, speed, torch.ones_like(speed))
+    c = torch.where(moving, rho_bar[..., 0] / safe, torch.ones_like(speed))
+    s = torch.where(moving, rho_bar[..., 1] / safe, torch.zeros_like(speed))
     ds = 2.0 * t * (d[..., 1] * s + d[..., 0] * c)
     dpsi = 2.0 * speed * t * (d[..., 1] * c - d[..., 0] * s)
     return torch.stack([ds, dpsi], dim=-1).unsqueeze(-2)

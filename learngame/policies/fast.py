@@ -254,14 +254,47 @@ def _decide_rows(x, pursuer, los, memory, n_info, rid, mean, std, theta, shapes,
     return out
 
 
-class FastPolicy(MemoryRows, Strategy):
+class PackedStrategy(MemoryRows, Strategy):
+    """A program ``packed information set [B, D] -> world unit heading [B, 2]`` as an ordinary Strategy.
+
+    ``act`` packs the player's information set (:func:`~learngame.policies.packing.pack_info`: the checks),
+    calls :meth:`decide` and scales the heading to the player's speed; a policy with memory keeps its
+    previous command per episode row (:class:`~learngame.policies.mlp.MemoryRows`). Subclasses implement
+    :meth:`decide`: the fast path, and the exported programs (ONNX Runtime, TorchScript, ``torch.export``).
+    """
+
+    player: str
+    header: dict
+    memory: bool = False
+    dim: int = 0
+
+    @property
+    def uses_memory(self) -> bool:
+        return self.memory
+
+    def decide(self, x: Tensor) -> Tensor:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _check(self, x: Tensor) -> None:
+        if x.dim() != 2 or x.shape[1] != self.dim or x.dtype != DTYPE:
+            raise ValueError(f"decide: expected a float64 tensor [B, {self.dim}], got {x.dtype} {list(x.shape)}")
+
+    def act_given(self, info: TensorDict, prev_action: Tensor | None = None) -> TensorDict:
+        if self.memory and prev_action is None:
+            prev_action = torch.full(info["x_p"].shape, torch.nan, dtype=DTYPE, device=info["x_p"].device)
+        x = pack_info(self.player, info, prev_action if self.memory else None)
+        speed = info["u_c"] if self.player == "pursuer" else info["v_c"]
+        h = self.decide(x).to(dtype=speed.dtype, device=speed.device)
+        return TensorDict({"action": speed.unsqueeze(-1) * h}, batch_size=info.batch_size, device=info.device)
+
+
+class FastPolicy(PackedStrategy):
     """A checkpoint's policy on the fast path: ``decide(packed [B, D]) -> world unit heading [B, 2]``.
 
-    The same decisions as :class:`~learngame.policies.mlp.PolicyStrategy` (checked to 1e-6). Batches up to
-    ``small_batch`` rows on a CPU go through the numba kernel (microseconds per decision), larger ones and
-    other devices through :class:`FusedPolicy` (no autograd). As a Strategy it packs the information set
-    (:func:`~learngame.policies.packing.pack_info`) and scales the heading to the player's speed; a memory
-    policy keeps its previous command per episode row like ``PolicyStrategy``.
+    The same decisions as :class:`~learngame.policies.mlp.PolicyStrategy` (``tests/test_fastpath.py``).
+    Batches up to ``small_batch`` rows on a CPU go through the numba kernel (microseconds per decision),
+    larger ones and other devices through :class:`FusedPolicy` (no autograd). :meth:`decide_numpy` is the
+    kernel with numpy in and out, for a caller without tensors.
     """
 
     def __init__(self, net: HeadingPolicy, player: str, header: dict | None = None,
@@ -273,7 +306,8 @@ class FastPolicy(MemoryRows, Strategy):
         self.player = player  # type: ignore[misc]
         self.header = dict(header or {})
         self.small_batch = int(small_batch)
-        self.dim = info_dim(player, net.cfg.memory)
+        self.memory = bool(net.cfg.memory)
+        self.dim = info_dim(player, self.memory)
         self._init_memory()
         lin = [m for m in net.mlp if isinstance(m, nn.Linear)]
         self._shapes = np.array([list(m.weight.shape) for m in lin], dtype=np.int64)
@@ -289,10 +323,6 @@ class FastPolicy(MemoryRows, Strategy):
                         gs.RELEVANCE_CODES["logistic"])
         self._act = ACTIVATION_CODES[net.cfg.activation]
         self._kernel_ok = net.obs_mean.dtype == torch.float32  # the kernel computes the network in float32
-
-    @property
-    def uses_memory(self) -> bool:
-        return bool(self.net.cfg.memory)
 
     @property
     def device(self) -> torch.device:
@@ -311,20 +341,11 @@ class FastPolicy(MemoryRows, Strategy):
 
     def decide(self, x: Tensor) -> Tensor:
         """World unit headings ``[B, 2]`` (float64, on ``x``'s device) of the packed information sets ``x [B, D]``."""
-        if x.dim() != 2 or x.shape[1] != self.dim or x.dtype != DTYPE:
-            raise ValueError(f"decide: expected a float64 tensor [B, {self.dim}], got {x.dtype} {list(x.shape)}")
+        self._check(x)
         if x.device.type == "cpu" and x.shape[0] <= self.small_batch and self._kernel_ok:
             return torch.from_numpy(self.decide_numpy(x.detach().numpy()))
         with torch.inference_mode():
             return self.module(x.to(self.device)).to(x.device)
-
-    def act_given(self, info: TensorDict, prev_action: Tensor | None = None) -> TensorDict:
-        if self.uses_memory and prev_action is None:
-            prev_action = torch.full(info["x_p"].shape, torch.nan, dtype=DTYPE, device=info["x_p"].device)
-        x = pack_info(self.player, info, prev_action if self.uses_memory else None)
-        speed = info["u_c"] if self.player == "pursuer" else info["v_c"]
-        h = self.decide(x).to(dtype=speed.dtype, device=speed.device)
-        return TensorDict({"action": speed.unsqueeze(-1) * h}, batch_size=info.batch_size, device=info.device)
 
     def __repr__(self) -> str:
         c = self.net.cfg

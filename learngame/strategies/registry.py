@@ -1,5 +1,8 @@
 """Strategy specs (``pure_pursuit``, ``rhc``, ``deceptive``, ``checkpoint:PATH`` ...) -> Strategy objects.
 
+``checkpoint:PATH`` takes a policy checkpoint, a program written by ``learngame export`` (ONNX, TorchScript,
+``torch.export``) or the name of a shipped checkpoint (``checkpoint:pursuer_risk_finetuned``).
+
 Each entry names a factory ``f(player, settings, scenario) -> Strategy`` by module path, imported
 lazily so the registry stays cheap and the experts/policies modules own their code. Settings are a
 plain mapping validated by the factory (unknown keys fail naming ``<player>.settings.<key>``).
@@ -55,10 +58,14 @@ def make_strategy(
         raise ConfigError(f"{player}.strategy: expected a strategy name, got {quote(spec)}")
     if spec.startswith("checkpoint:"):
         from learngame.policies.checkpoint import load_policy
+        from learngame.policies.export import detect_format, load_exported
+        from learngame.resources import resolve_checkpoint
 
         if settings:
             raise ConfigError(f"{player}.settings.{next(iter(settings))}: a checkpoint policy takes no settings")
-        strat = load_policy(spec.split(":", 1)[1], device=device)
+        path = resolve_checkpoint(spec.split(":", 1)[1])  # a path, or a shipped checkpoint's name
+        # an exported program (learngame export: ONNX, TorchScript, torch.export) or a policy checkpoint
+        strat = load_exported(path, device=device) if detect_format(path) else load_policy(path, device=device)
         if strat.player != player:
             raise ConfigError(f"{player}.strategy: checkpoint holds a {strat.player} policy, not a {player} one")
     else:
