@@ -77,6 +77,7 @@ from learngame.training import (
     expert_source_digest,
     make_logger,
     plot_curves,
+    validate_logger,
 )
 from learngame.training.fit import at_least, fit
 
@@ -193,8 +194,11 @@ class DistillConfig:
     """Torch device of the simulation and the training."""
     dtype: str = "float64"
     """Simulation dtype (the network trains in float32)."""
+    logger: str = "csv"
+    """Scalar logger through torchrl's interface: csv (``<run>/logs``), tensorboard, mlflow, wandb or none
+    (:func:`learngame.training.bookkeeping.make_logger`)."""
     tensorboard: bool = False
-    """Also log scalars with torchrl's TensorboardLogger (needs the ``tensorboard`` package)."""
+    """Legacy switch: ``true`` selects ``logger: tensorboard``."""
     plots: bool = True
     """Write the learning-curve figures."""
     save_dataset: bool = True
@@ -206,6 +210,7 @@ class DistillConfig:
     def validate(self) -> None:
         if self.player not in PLAYERS:
             raise ConfigError(f"player: must be 'pursuer' or 'evader', got {self.player!r}")
+        validate_logger(self.logger)
         if self.loss not in LOSSES:
             raise ConfigError(f"loss: unknown {self.loss!r}; choose from {sorted(LOSSES)}")
         if self.lr_schedule not in ("constant", "cosine", "step"):
@@ -602,7 +607,7 @@ def distill(
     run = TrainingRun(cfg.name, cfg, out=out, root=root, seed=cfg.seed, device=cfg.device, resume=resume)
     generator = seed_everything(cfg.seed)
     eval_gen = torch.Generator().manual_seed(cfg.eval.seed)
-    logger = make_logger(cfg.tensorboard, cfg.name, run)
+    logger = make_logger(cfg.logger, cfg.name, run, tensorboard=cfg.tensorboard)
     t0 = time.perf_counter()
 
     pre_loaded = dataset_samples(cfg) if cfg.dataset is not None else None  # fail fast on a wrong dataset

@@ -82,6 +82,7 @@ from learngame.training import (
     rollout_episodes,
     rollout_window,
     total_loss,
+    validate_logger,
     with_true_rho,
 )
 from learngame.training.fit import at_least
@@ -206,8 +207,11 @@ class FinetuneConfig:
     """Torch device of the rollouts and the networks."""
     dtype: str = "float64"
     """Simulation dtype (the networks keep their checkpoint dtype)."""
+    logger: str = "csv"
+    """Scalar logger through torchrl's interface: csv (``<run>/logs``), tensorboard, mlflow, wandb or none
+    (:func:`learngame.training.bookkeeping.make_logger`)."""
     tensorboard: bool = False
-    """Also log scalars with torchrl's TensorboardLogger."""
+    """Legacy switch: ``true`` selects ``logger: tensorboard``."""
     plots: bool = True
     """Write the learning-curve figure."""
     progress: bool = True
@@ -221,6 +225,7 @@ class FinetuneConfig:
                 raise ConfigError(f"{who}.strategy: the trained {who} must be a learned policy (checkpoint:PATH)")
         if self.dtype not in ("float32", "float64"):
             raise ConfigError(f"dtype: must be float32 or float64, got {self.dtype!r}")
+        validate_logger(self.logger)
         at_least(self.iterations, 1, "iterations")
         at_least(self.episodes, 1, "episodes")
         at_least(self.window, 1, "window")
@@ -474,7 +479,7 @@ def finetune(cfg: FinetuneConfig, out: str | Path | None = None, root: str | Pat
     rho_gen = torch.Generator().manual_seed(cfg.seed + 7_919)
     eval_gen = torch.Generator().manual_seed(cfg.eval.seed)
     eval_rho_gen = torch.Generator().manual_seed(cfg.eval.seed + 7_919)
-    logger = make_logger(cfg.tensorboard, cfg.name, run)
+    logger = make_logger(cfg.logger, cfg.name, run, tensorboard=cfg.tensorboard)
     t0 = time.perf_counter()
     players = {who: make_player(who, getattr(cfg, who), cfg.scenario, cfg.device) for who in PLAYERS}  # type: ignore[arg-type]
     starts = {who: start_provenance(cfg, who) for who in set(cfg.rounds)}

@@ -1,4 +1,4 @@
-"""Environments: the batched two-player torchrl env and the gymnasium single-agent views.
+"""Environments: the batched two-player torchrl env, the gymnasium single-agent views, a PettingZoo ParallelEnv.
 
 Importing this package registers ``learngame/Pursuer-v0`` and ``learngame/Evader-v0`` with gymnasium
 (gymnasium 1.x has no entry-point plugins); ``import learngame`` imports it. The env classes themselves
@@ -31,6 +31,7 @@ _LAZY = {
     "GameViewEnv": "learngame.envs.gym_env",
     "PursuerEnv": "learngame.envs.gym_env",
     "EvaderEnv": "learngame.envs.gym_env",
+    "PursuitEvasionParallelEnv": "learngame.envs.pettingzoo_env",  # needs pettingzoo (the marl extra)
 }
 
 

@@ -12,7 +12,14 @@
   (to be replaced by the evaluation harness).
 """
 
-from learngame.training.bookkeeping import TrainingRun, atomic_save, expert_source_digest, make_logger
+from learngame.training.bookkeeping import (
+    LOGGERS,
+    TrainingRun,
+    atomic_save,
+    expert_source_digest,
+    make_logger,
+    validate_logger,
+)
 from learngame.training.diff_rollout import GameBatch, Side, pursuer_world, rollout_episodes, rollout_window
 from learngame.training.fit import EarlyStopping, OptimSettings, evaluate_split, fit, make_optimizer, make_scheduler
 from learngame.training.losses import (
@@ -50,6 +57,8 @@ __all__ = [
     "expert_source_digest",
     "fit",
     "make_logger",
+    "validate_logger",
+    "LOGGERS",
     "make_optimizer",
     "make_scheduler",
     "plot_curves",

@@ -29,7 +29,7 @@ import yaml
 from learngame.config import ConfigError, to_dict
 from learngame.runs import RunDir, _jsonable, git_commit
 
-IGNORED_ON_RESUME = ("progress",)
+IGNORED_ON_RESUME = ("progress", "logger", "tensorboard")
 """Config keys a resumed run may change (they do not affect any number)."""
 
 
@@ -172,13 +172,48 @@ class TrainingRun:
             raise ConfigError(f"--resume: cannot read {path} ({first})") from None
 
 
-def make_logger(enabled: bool, name: str, run: TrainingRun):
-    """torchrl's TensorboardLogger writing to ``<run>/tensorboard`` (``None`` unless ``enabled``)."""
-    if not enabled:
-        return None
-    try:
-        from torchrl.record.loggers.tensorboard import TensorboardLogger
+LOGGERS = ("csv", "tensorboard", "mlflow", "wandb", "none")
+"""Values of a training config's ``logger``: torchrl's loggers by ``torchrl.record.loggers.get_logger`` name."""
+_LOGGER_PACKAGES = {"tensorboard": "tensorboard", "mlflow": "mlflow", "wandb": "wandb"}
 
-        return TensorboardLogger(exp_name=name, log_dir=str(run.path("tensorboard")))
+
+def validate_logger(kind: str, prefix: str = "logger") -> None:
+    """``kind`` must be one of :data:`LOGGERS` (one line naming the key otherwise)."""
+    if kind not in LOGGERS:
+        raise ConfigError(f"{prefix}: unknown logger {kind!r}; choose from {', '.join(LOGGERS)}")
+
+
+def make_logger(kind: str | bool, name: str, run: TrainingRun, tensorboard: bool = False):
+    """The run's scalar logger through torchrl's logger interface (``torchrl.record.loggers.get_logger``).
+
+    ``kind``: ``"csv"`` (the default of the training configs; ``<run>/logs/<name>/scalars/*.csv``),
+    ``"tensorboard"`` (``<run>/logs``), ``"mlflow"`` (tracking URI ``<run>/mlruns`` unless
+    ``MLFLOW_TRACKING_URI`` is set), ``"wandb"`` (offline, in ``<run>/logs``) or ``"none"``. The legacy
+    ``tensorboard: true`` (or a bool ``kind``) selects TensorBoard. A logger whose package is missing is a
+    one-line error naming the package, at the start of the run. Returns ``None`` for ``"none"``.
+    """
+    if isinstance(kind, bool):  # the former make_logger(enabled, ...) signature
+        kind = "tensorboard" if kind else "none"
+    if tensorboard:
+        kind = "tensorboard"
+    validate_logger(kind)
+    if kind == "none":
+        return None
+    pkg = _LOGGER_PACKAGES.get(kind)
+    if pkg is not None:
+        import importlib.util
+
+        if importlib.util.find_spec(pkg) is None:
+            raise ConfigError(f"logger: {kind} needs the {pkg} package (pip install {pkg})")
+    from torchrl.record.loggers import get_logger
+
+    log_dir = run.path("logs")
+    kwargs: dict[str, Any] = {}
+    if kind == "mlflow":
+        kwargs["mlflow_kwargs"] = {"tracking_uri": os.environ.get("MLFLOW_TRACKING_URI") or run.path("mlruns").as_uri()}
+    elif kind == "wandb":
+        kwargs["wandb_kwargs"] = {"offline": True, "save_dir": str(log_dir)}
+    try:
+        return get_logger(kind, str(log_dir), name, **kwargs)
     except ImportError as e:
-        raise ConfigError(f"tensorboard: needs the tensorboard package ({e})") from None
+        raise ConfigError(f"logger: {kind}: {e}") from None
