@@ -152,6 +152,27 @@ def _programs(ckpt: str | None, tmp: Path) -> dict[str, object]:
     return progs
 
 
+def _ort_bare_mlp(net, feats: torch.Tensor, tmp: Path):
+    """ONNX Runtime on the bare MLP (ready float32 features, no feature graph): the floor of any ONNX program."""
+    try:
+        import contextlib
+        import io
+
+        import onnxruntime as ort
+    except ImportError:
+        return None
+    batch = torch.export.Dim("batch", min=1)
+    with contextlib.redirect_stdout(io.StringIO()):
+        prog = torch.onnx.export(net.mlp, (feats.repeat(3, 1),), dynamo=True, input_names=["f"], output_names=["y"],
+                                 dynamic_shapes={"input": {0: batch}})
+    prog.save(str(tmp / "mlp.onnx"))
+    so = ort.SessionOptions()
+    so.intra_op_num_threads, so.inter_op_num_threads = 1, 1
+    sess = ort.InferenceSession(str(tmp / "mlp.onnx"), so, providers=["CPUExecutionProvider"])
+    f = feats.numpy()
+    return lambda: sess.run(["y"], {"f": f})
+
+
 def _stats(times: list[float]) -> dict[str, float]:
     a = np.asarray(times)
     return {"mean_us": float(a.mean() * 1e6), "median_us": float(np.median(a) * 1e6), "calls": len(a)}
@@ -277,13 +298,17 @@ def _latency(player, label, policy, fast, info, x, warm, programs, args, device)
     }
     for name, prog in programs.items():
         fns[f"{name} (exported file)"] = (lambda p=prog: p.decide(x))
+    if "onnxruntime" in programs:
+        bare = _ort_bare_mlp(policy.net, feats, Path(programs["onnxruntime"].path).parent)
+        if bare is not None:
+            fns["bare MLP on ONNX Runtime (ready features)"] = bare
     with torch.inference_mode():
         times = _interleaved(fns, args.rounds, args.min_time * len(fns), device)
     paths = {}
     for k, t in times.items():
         v = _stats(t)
         v["mean_us_ci95"] = [c * 1e6 for c in _ci((t,), np.mean, args.seed)]
-        if not k.startswith("bare MLP"):
+        if "bare MLP" not in k:
             v["expert_ratio"] = float(np.mean(warm) / np.mean(t))
             v["expert_ratio_ci95"] = _ci((warm, t), lambda a, b: np.mean(a) / np.mean(b), args.seed)
         paths[k] = v

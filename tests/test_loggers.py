@@ -36,7 +36,7 @@ def test_tensorboard_logger_and_legacy_switch(tmp_path):
     assert type(logger).__name__ == "TensorboardLogger"
     logger.log_scalar("x", 1.0, step=0)
     logger.experiment.flush()
-    assert list((run.root / "logs").rglob("events.out.tfevents*"))
+    assert list((run.root / "tensorboard").rglob("events.out.tfevents*"))
     assert type(make_logger(True, "exp", _run(tmp_path, "b"))).__name__ == "TensorboardLogger"
 
 
@@ -50,5 +50,5 @@ def test_logger_choice_is_validated(tmp_path):
     with pytest.raises(ConfigError, match="^logger: unknown"):
         DistillConfig(logger="bogus").validate()
     if importlib.util.find_spec("mlflow") is None:
-        with pytest.raises(ConfigError, match="mlflow needs the mlflow package"):
+        with pytest.raises(ConfigError, match="^logger: mlflow needs the mlflow package"):
             make_logger("mlflow", "exp", _run(tmp_path, "c"))

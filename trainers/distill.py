@@ -195,7 +195,7 @@ class DistillConfig:
     dtype: str = "float64"
     """Simulation dtype (the network trains in float32)."""
     logger: str = "csv"
-    """Scalar logger through torchrl's interface: csv (``<run>/logs``), tensorboard, mlflow, wandb or none
+    """Scalar logger through torchrl's interface: csv (``<run>/logs``), tensorboard (``<run>/tensorboard``), mlflow, wandb or none
     (:func:`learngame.training.bookkeeping.make_logger`)."""
     tensorboard: bool = False
     """Legacy switch: ``true`` selects ``logger: tensorboard``."""

@@ -208,7 +208,7 @@ class FinetuneConfig:
     dtype: str = "float64"
     """Simulation dtype (the networks keep their checkpoint dtype)."""
     logger: str = "csv"
-    """Scalar logger through torchrl's interface: csv (``<run>/logs``), tensorboard, mlflow, wandb or none
+    """Scalar logger through torchrl's interface: csv (``<run>/logs``), tensorboard (``<run>/tensorboard``), mlflow, wandb or none
     (:func:`learngame.training.bookkeeping.make_logger`)."""
     tensorboard: bool = False
     """Legacy switch: ``true`` selects ``logger: tensorboard``."""

@@ -187,15 +187,16 @@ def make_logger(kind: str | bool, name: str, run: TrainingRun, tensorboard: bool
     """The run's scalar logger through torchrl's logger interface (``torchrl.record.loggers.get_logger``).
 
     ``kind``: ``"csv"`` (the default of the training configs; ``<run>/logs/<name>/scalars/*.csv``),
-    ``"tensorboard"`` (``<run>/logs``), ``"mlflow"`` (tracking URI ``<run>/mlruns`` unless
+    ``"tensorboard"`` (``<run>/tensorboard``), ``"mlflow"`` (tracking URI ``<run>/mlruns`` unless
     ``MLFLOW_TRACKING_URI`` is set), ``"wandb"`` (offline, in ``<run>/logs``) or ``"none"``. The legacy
     ``tensorboard: true`` (or a bool ``kind``) selects TensorBoard. A logger whose package is missing is a
     one-line error naming the package, at the start of the run. Returns ``None`` for ``"none"``.
     """
+    key = "logger"
     if isinstance(kind, bool):  # the former make_logger(enabled, ...) signature
-        kind = "tensorboard" if kind else "none"
+        kind, key = ("tensorboard" if kind else "none"), "tensorboard"
     if tensorboard:
-        kind = "tensorboard"
+        kind, key = "tensorboard", "tensorboard"
     validate_logger(kind)
     if kind == "none":
         return None
@@ -204,10 +205,11 @@ def make_logger(kind: str | bool, name: str, run: TrainingRun, tensorboard: bool
         import importlib.util
 
         if importlib.util.find_spec(pkg) is None:
-            raise ConfigError(f"logger: {kind} needs the {pkg} package (pip install {pkg})")
+            what = "needs" if key == kind else f"{kind} needs"
+            raise ConfigError(f"{key}: {what} the {pkg} package (pip install {pkg})")
     from torchrl.record.loggers import get_logger
 
-    log_dir = run.path("logs")
+    log_dir = run.path("tensorboard" if kind == "tensorboard" else "logs")
     kwargs: dict[str, Any] = {}
     if kind == "mlflow":
         kwargs["mlflow_kwargs"] = {"tracking_uri": os.environ.get("MLFLOW_TRACKING_URI") or run.path("mlruns").as_uri()}
