@@ -163,6 +163,9 @@ def test_fast_path_equals_act_for_every_shipped_checkpoint(path):
     assert (fused - want).abs().max() <= 1e-6  # same ops: in fact bit for bit
     kernel = torch.from_numpy(fast.decide_numpy(x.numpy()))
     _check_kernel(kernel, want, _reference64(pol, info))
+    # large CPU batches: the kernel's features, torch's network (the same float32 kernels as act)
+    assert x.shape[0] > fast.small_batch
+    assert (fast.decide(x) - want).abs().max() <= 1e-6
     # batch-1 decisions (the kernel) and the Strategy interface
     one = torch.cat([fast.decide(x[b: b + 1]) for b in range(0, 40)])
     assert torch.equal(one, kernel[:40])

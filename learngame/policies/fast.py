@@ -292,8 +292,9 @@ class FastPolicy(PackedStrategy):
     """A checkpoint's policy on the fast path: ``decide(packed [B, D]) -> world unit heading [B, 2]``.
 
     The same decisions as :class:`~learngame.policies.mlp.PolicyStrategy` (``tests/test_fastpath.py``).
-    Batches up to ``small_batch`` rows on a CPU go through the numba kernel (microseconds per decision),
-    larger ones and other devices through :class:`FusedPolicy` (no autograd). :meth:`decide_numpy` is the
+    Batches up to ``small_batch`` rows on a CPU go through the numba kernel (microseconds per decision);
+    larger CPU batches take the kernel's features and torch's network; other devices run :class:`FusedPolicy`
+    (no autograd). :meth:`decide_numpy` is the
     kernel with numpy in and out, for a caller without tensors.
     """
 
@@ -340,12 +341,31 @@ class FastPolicy(PackedStrategy):
                             self._theta, self._shapes, self._act, self._width, out)
 
     def decide(self, x: Tensor) -> Tensor:
-        """World unit headings ``[B, 2]`` (float64, on ``x``'s device) of the packed information sets ``x [B, D]``."""
+        """World unit headings ``[B, 2]`` (float64, on ``x``'s device) of the packed information sets ``x [B, D]``.
+
+        On a CPU: the numba kernel up to ``small_batch`` rows; above, the kernel's features (one pass over the
+        rows, no tensor ops) and torch's network on them (the MLP is then all the work). Elsewhere: the
+        :class:`FusedPolicy` module."""
         self._check(x)
-        if x.device.type == "cpu" and x.shape[0] <= self.small_batch and self._kernel_ok:
-            return torch.from_numpy(self.decide_numpy(x.detach().numpy()))
+        if x.device.type == "cpu" and self._kernel_ok and self.device.type == "cpu":
+            if x.shape[0] <= self.small_batch:
+                return torch.from_numpy(self.decide_numpy(x.detach().numpy()))
+            return self._decide_large_cpu(x.detach().numpy())
         with torch.inference_mode():
             return self.module(x.to(self.device)).to(x.device)
+
+    def _decide_large_cpu(self, x: np.ndarray) -> Tensor:
+        """Features and standardisation in the numba kernel, the network in torch (``HeadingPolicy.forward``'s
+        MLP and unit projection on the same float32 input), the frame rotation in float64."""
+        pursuer, los, memory, n_info, rid = self._static
+        B = x.shape[0]
+        X = np.empty((B, self.net.in_dim), dtype=np.float32)
+        E = np.empty((B, 2), dtype=np.float64)
+        _inputs_rows(np.ascontiguousarray(x), pursuer, los, memory, n_info, rid, self._mean, self._std, X, E)
+        with torch.inference_mode():
+            y = self.net.mlp(torch.from_numpy(X))
+            h = (y / torch.linalg.vector_norm(y, dim=-1, keepdim=True).clamp_min(1e-12)).to(DTYPE)
+            return from_frame(h, torch.from_numpy(E)) if los else h
 
     def __repr__(self) -> str:
         c = self.net.cfg
