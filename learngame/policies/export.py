@@ -38,7 +38,8 @@ from learngame.policies.packing import DTYPE, LAYOUT_VERSION, info_columns, info
 FORMATS = ("onnx", "torchscript", "exported")
 """``learngame export --format`` choices."""
 SUFFIXES = {"onnx": ".onnx", "torchscript": ".ts", "exported": ".pt2"}
-"""Conventional file suffix of each format (any name works; the loader reads the content)."""
+"""Conventional file suffix of each format. The loader recognises the two torch archives by their content
+(any name works) and ONNX models by the ``.onnx`` suffix (ONNX files carry no magic number)."""
 META_FORMAT = "learngame-exported-policy"
 META_VERSION = 1
 META_KEY = "learngame"
