@@ -181,6 +181,13 @@ class PursuerObjective:
     risk_weight: float = 1.0
     """Weight of the RCS risk ``sum_k vec(S_gamma)^T Q vec(S_gamma)`` summed over the window's samples (nominal
     obstacle). With 1 and a window of N steps the window loss is the RHC expert's objective ``J + R``."""
+    risk_time: str = "absolute"
+    """Time in his sensitivity ``S_g = 2 t (x_p - x_w)``: ``absolute`` (time since the game's start, as the RHC
+    expert's default) or ``horizon`` (time since the window's start: the sensitivity restarted every window, as
+    the expert's ``risk_time: horizon`` restarts it every decision; the obstacle still moves in absolute time)."""
+    risk_budget: float | None = None
+    """A risk budget per window: only the part of the window's risk above it is charged
+    (``w_r max(0, sum_j risk_j - budget)``); ``None``: the whole risk (the paper's penalty)."""
     barrier_weight: float = 1.0
     """Weight of the smooth barrier on his NOMINAL constraint ``g = r_o^2 - |x_p - x_w_nom|^2 <= 0`` (summed
     over the window's samples, like the risk)."""
@@ -198,6 +205,10 @@ class PursuerObjective:
     def validate(self, prefix: str = "pursuer_loss") -> None:
         _non_negative(self, prefix, ("pursuit_weight", "risk_weight", "barrier_weight", "barrier_margin", "trust_weight"))
         _positive(self, prefix, ("capture_softness", "barrier_sharpness"))
+        if self.risk_time not in ("absolute", "horizon"):
+            raise ConfigError(f"{prefix}.risk_time: must be 'absolute' or 'horizon', got {self.risk_time!r}")
+        if self.risk_budget is not None:
+            _non_negative(self, prefix, ("risk_budget",))
 
 
 @dataclass
@@ -305,15 +316,19 @@ class PursuerLoss(_RolloutLoss):
             to_go = to_go + (crashed * distance_to_go(d - w["eps"], w["t_max"] - w["t"], closing)).sum(1)
         pursuit = closing[:, 0] * running_time + to_go
         x_w_nom = nominal_obstacle(p["x_w0"].unsqueeze(1), p["rho_bar"].unsqueeze(1), w["t"])
-        S_gamma = pursuer_rcs(w["x_p"], x_w_nom, p["rho_bar"].unsqueeze(1), w["t"], w["r_o"], p["polar"].unsqueeze(1),
+        t_sens = w["t"] - traj["states"]["t"][:, :1] if o.risk_time == "horizon" else w["t"]
+        S_gamma = pursuer_rcs(w["x_p"], x_w_nom, p["rho_bar"].unsqueeze(1), t_sens, w["r_o"], p["polar"].unsqueeze(1),
                               self.relevance)
         rate = risk_rate(S_gamma, p["Q"].unsqueeze(1))
+        risk = (moved * rate).sum(1)
+        if o.risk_budget is not None:
+            risk = (risk - o.risk_budget).clamp_min(0.0)
         g = constraint_g(w["x_p"], x_w_nom, w["r_o"])
         barrier = smooth_hinge(g - margin_level(w["r_o"], o.barrier_margin), o.barrier_sharpness)
         return TensorDict(
             {
                 "loss_pursuit": o.pursuit_weight * pursuit.mean(),
-                "loss_risk": o.risk_weight * (moved * rate).sum(1).mean(),
+                "loss_risk": o.risk_weight * risk.mean(),
                 "loss_barrier": o.barrier_weight * (moved * barrier).sum(1).mean(),
                 "loss_trust": self.trust_region(traj),
                 "risk_rate": _masked_mean(rate, w["moved"]).detach(),
