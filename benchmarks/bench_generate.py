@@ -8,7 +8,7 @@ first on ``PYTHONPATH``) and runs ``generate`` on that tree's ``configs/generate
 Workers for the two trees alternate ``--reps`` times. Decisions = 2 x recorded steps (one pursuer and one
 evader decision per step); the rate is decisions / wall time of the ``generate`` call.
 
-Chatter (from the generated dataset, ``learngame.evaluate_distill``'s definition, reused): with
+Chatter (from the generated dataset, ``learngame.evaluation.imitation``'s definition, reused): with
 ``expert_turns`` the angle between each command and the previous / next one of the same episode,
 ``chatter`` = share of decisions with ``max(prev, next) > CHATTER_DEG`` (30 deg; ``expert_chatter_frac``),
 ``chatter_prev`` = share with ``prev > CHATTER_DEG`` (turning from the previous decision), each with a
@@ -45,7 +45,7 @@ def worker(root: Path, batch: int, overrides: list[str], out_json: Path) -> None
 
     torch.set_num_threads(1)
     import learngame
-    from learngame.evaluate_distill import CHATTER_DEG, expert_turns
+    from learngame.evaluation.imitation import CHATTER_DEG, expert_turns
     from trainers.generate import generate, load_dataset, load_generate_config
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -9,7 +9,6 @@ keeps is chosen by a :class:`Record`; by default only the final referee state.
 Built on it:
 
 - :func:`learngame.simulate.simulate` (dense ``[B, T + 1]`` trajectories, :meth:`Rollout.frames`),
-- :func:`learngame.evaluate_distill.closed_loop` (one player's decisions, :meth:`Rollout.episode_major`),
 - ``trainers/distill.py:rollout_relabel`` (DAgger's :class:`ExpertMixture`),
 - ``trainers/generate.py:rollout_chunk`` (both players' decisions with the expert's extras),
 - :mod:`learngame.evaluation` (many pairings in one batch through :class:`RowSplit`, with a

@@ -1,6 +1,6 @@
 """Frozen copies of the four closed loops as they were before the rollout engine (commit 043b18d).
 
-``learngame.simulate.simulate``, ``learngame.evaluate_distill.closed_loop``,
+``learngame.simulate.simulate``, the old ``closed_loop`` of the distillation evaluation,
 ``trainers.distill.rollout_relabel`` and ``trainers.generate.rollout_chunk`` now call
 :func:`learngame.rollout.rollout`; ``tests/test_rollout.py`` plays the same games through these
 originals and through the engine and asserts bit-identical outputs. Do not edit (except imports).
@@ -172,7 +172,7 @@ def rollout_relabel(
     when ``learner`` is given, to the learner; the expert's command is executed with probability
     ``beta`` per row (DAgger's mixture ``beta pi* + (1 - beta) pi_hat``), the learner's otherwise.
     The expert is reset at the start, so its warm starts follow the visited states. Only the rows still
-    running are handed to the strategies (see :func:`learngame.evaluate_distill.closed_loop`).
+    running are handed to the strategies (see :func:`learngame.rollout.rollout`).
 
     With ``memory`` the samples also hold the player's previous EXECUTED command (the mixture's, not the
     expert's plan), and a learner with memory is handed that same command (:meth:`PolicyStrategy.act_given`).

@@ -12,7 +12,6 @@ from tensordict.nn import TensorDictSequential
 
 import trainers.generate as gen_mod
 from learngame.config import DistributionConfig, ScenarioConfig
-from learngame.evaluate_distill import closed_loop
 from learngame.game.events import Outcome
 from learngame.info import PURSUER_KEYS
 from learngame.policies.features import policy_input_dim
@@ -51,6 +50,24 @@ def _assert_identical(a: TensorDict, b: TensorDict) -> None:
 
 def _rhc(player: str, name: str = "rhc"):
     return lambda: make_strategy(player, name, TINY_RHC)
+
+
+def closed_loop(params, pursuer, evader, mode, record=None):
+    """The engine's one-player view (what the old distillation evaluation's ``closed_loop`` returned):
+    outcome, end time, the player's information sets, commands and episode rows (episode-major)."""
+    from types import SimpleNamespace
+
+    from learngame.rollout import Record, rollout
+
+    keep = Record(info=(record,), outputs=(record,)) if record is not None else None
+    res = rollout(params, pursuer, evader, mode=mode, record=keep)
+    if record is not None:
+        dec = res.episode_major()
+        info, action, row = dec[record, "info"], dec[record, "out", "action"], dec["row"]
+    else:
+        info, action, row = TensorDict({}, batch_size=[0]), torch.zeros(0, 2), torch.zeros(0, dtype=torch.long)
+    return SimpleNamespace(outcome=res.final["outcome"].clone(), t_end=res.final["t"].clone(), info=info,
+                           action=action, row=row)
 
 
 CHEAP_PAIRS = [(PurePursuit, Flee), (lambda: _memory_policy("pursuer"), Flee), (PurePursuit, lambda: _memory_policy("evader"))]

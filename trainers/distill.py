@@ -11,9 +11,9 @@ Everything the run does is in :class:`DistillConfig` and this file reads top to 
 3. DAgger rounds ``i = 0, 1, ...``: roll out the mixture "expert with probability beta_i, learner
    otherwise" (per step and episode) against the opponent; relabel EVERY visited state with the
    batched expert; aggregate (capped by ``dagger.max_samples`` / ``dagger.window_rounds``); refit.
-4. After every round, closed-loop paired evaluation on held-out scenarios of the same distribution
-   (:mod:`learngame.evaluate_distill`): outcome agreement, capture-time difference, heading error on
-   expert-visited states.
+4. After every round, closed-loop paired evaluation on held-out scenarios of the same distribution, played
+   by the evaluation harness (:func:`eval_suite`, :mod:`learngame.evaluation.imitation`): outcome agreement,
+   capture-time difference, heading error on expert-visited states, paired differences with intervals.
 
 The loss object (:class:`~learngame.training.losses.BCLoss`), the fit / early-stopping loop, the curve
 plots and the run bookkeeping come from :mod:`learngame.training`; this file is the recipe.
@@ -49,7 +49,8 @@ from learngame.config import (
     load_config,
     to_dict,
 )
-from learngame.evaluate_distill import Reference, expert_reference, paired_evaluation
+from learngame.evaluation import imitation
+from learngame.evaluation.config import ComparisonConfig, EntryConfig, EvalSuiteConfig, sampled_suite
 from learngame.policies.features import (
     mirror_signs,
     policy_frame,
@@ -278,7 +279,7 @@ def rollout_relabel(
     when ``learner`` is given, to the learner; the expert's command is executed with probability
     ``beta`` per row (DAgger's mixture ``beta pi* + (1 - beta) pi_hat``), the learner's otherwise.
     The expert is reset at the start, so its warm starts follow the visited states. Only the rows still
-    running are handed to the strategies (see :func:`learngame.evaluate_distill.closed_loop`).
+    running are handed to the strategies (see :func:`learngame.rollout.rollout`).
 
     With ``memory`` the samples also hold the player's previous EXECUTED command (the mixture's, not the
     expert's plan), and a learner with memory is handed that same command (:meth:`PolicyStrategy.act_given`).
@@ -428,7 +429,7 @@ def collect(
         outcomes.append(outcome)
         done += b
     outcome = torch.cat(outcomes)
-    from learngame.evaluate_distill import outcome_counts
+    from learngame.evaluation.metrics import outcome_counts
 
     return torch.cat(chunks), outcome_counts(outcome)
 
@@ -487,7 +488,7 @@ def _saved_samples(cfg: DistillConfig, path: Path) -> tuple[TensorDict, int, dic
 def dataset_samples(cfg: DistillConfig) -> tuple[TensorDict, int, dict[str, int]]:
     """The BC round's samples from a generated expert dataset (a ``learngame generate`` folder) or from a
     previous run's ``dataset.pt``: ``(samples, n_episodes, outcome counts)``."""
-    from learngame.evaluate_distill import outcome_counts
+    from learngame.evaluation.metrics import outcome_counts
     from trainers.generate import load_dataset, load_episodes, read_manifest
 
     path = Path(cfg.dataset)  # type: ignore[arg-type]
@@ -601,7 +602,6 @@ def distill(
     cfg.validate()
     run = TrainingRun(cfg.name, cfg, out=out, root=root, seed=cfg.seed, device=cfg.device, resume=resume)
     generator = seed_everything(cfg.seed)
-    eval_gen = torch.Generator().manual_seed(cfg.eval.seed)
     logger = make_logger(cfg.tensorboard, cfg.name, run)
     t0 = time.perf_counter()
 
@@ -609,11 +609,9 @@ def distill(
     digest = expert_source_digest()  # now: the experts are imported (first build below) from these sources
 
     # Held-out reference: the expert's closed-loop episodes, computed once (deterministic, so also on resume).
-    reference: Reference | None = None
+    reference: imitation.Reference | None = None
     if cfg.eval.episodes > 0:
-        expert, opponent = build_strategies(cfg)
-        eval_params = _sample(cfg, cfg.eval.episodes, eval_gen)
-        reference = expert_reference(eval_params, cfg.player, expert, opponent, cfg.scenario.event_mode, cfg.progress)
+        reference = expert_reference(cfg, cfg.eval.episodes, cfg.eval.seed, cfg.progress)
 
     data = Aggregate(cfg.val_fraction, generator)
     net: HeadingPolicy | None = None
@@ -690,11 +688,9 @@ def distill(
         row.update({f"rollout_{k}": v for k, v in round_info["outcomes"].items()})
         last = r == cfg.dagger.rounds
         if reference is not None and (cfg.eval.every_round or r == 0 or last):
-            _, opponent = build_strategies(cfg)
             learned = PolicyStrategy(copy.deepcopy(net).eval(), cfg.player)
-            row.update(
-                paired_evaluation(learned, reference, opponent, cfg.player, cfg.scenario.event_mode, progress=cfg.progress)
-            )
+            row.update(evaluate_learned(cfg, {"learned": learned}, reference, cfg.eval.episodes, cfg.eval.seed,
+                                        cfg.progress)["learned"])
         timings.append(round(time.perf_counter() - t0, 2))
         round_rows.append(row)
         if cfg.progress:
@@ -735,25 +731,66 @@ def distill(
     return {"run_dir": str(run.root), "checkpoints": paths, "rounds": round_rows, "epochs": epoch_rows}
 
 
+def eval_suite(cfg: DistillConfig, episodes: int, seed: int, learned: dict[str, str], expert: bool = True) -> EvalSuiteConfig:
+    """The held-out suite of a distillation: ``episodes`` scenarios of the training distribution (seed ``seed``,
+    each with its own true rho), the expert (``expert``) and the ``learned`` entries (label -> strategy spec,
+    ``instance`` for an in-memory network) against the opponent (``opponent``). ``learngame evaluate`` on the
+    same values plays the same episodes."""
+    own = ([EntryConfig("expert", cfg.expert.strategy, dict(cfg.expert.settings))] if expert else []) + [
+        EntryConfig(name, spec) for name, spec in learned.items()]
+    other = [EntryConfig("opponent", cfg.opponent.strategy, dict(cfg.opponent.settings))]
+    pursuers, evaders = (own, other) if cfg.player == "pursuer" else (other, own)
+    comps = [ComparisonConfig(cfg.player, name, "expert", outcomes=["capture"]) for name in learned] if expert else []
+    return sampled_suite(f"{cfg.name}-eval", scenario=cfg.scenario, distribution=cfg.distribution, seed=seed,
+                         episodes=episodes, pursuers=pursuers, evaders=evaders, comparisons=comps, device=cfg.device,
+                         dtype=cfg.dtype)
+
+
+def _pair(cfg: DistillConfig, label: str) -> tuple[str, str]:
+    return (label, "opponent") if cfg.player == "pursuer" else ("opponent", label)
+
+
+def expert_reference(cfg: DistillConfig, episodes: int, seed: int, progress: bool = False) -> imitation.Reference:
+    """The expert's episodes on the held-out suite, with the states it visited (one harness run)."""
+    from learngame.evaluation import evaluate
+
+    res = evaluate(eval_suite(cfg, episodes, seed, {}), record=[(*_pair(cfg, "expert"), cfg.player)], progress=progress)
+    return imitation.reference(res, "expert", "opponent", cfg.player)
+
+
+def evaluate_learned(
+    cfg: DistillConfig, learned: dict[str, Strategy], reference: imitation.Reference, episodes: int, seed: int,
+    progress: bool = False,
+) -> dict[str, dict]:
+    """Imitation metrics of in-memory policies against the expert ``reference`` (same suite, same episodes)."""
+    from learngame.evaluation import evaluate
+
+    suite = eval_suite(cfg, episodes, seed, {name: "instance" for name in learned}, expert=False)
+    res = evaluate(suite, instances={cfg.player: dict(learned)}, progress=progress)
+    return {name: imitation.imitation_metrics(s, reference, res.episodes_of(*_pair(cfg, name)))
+            for name, s in learned.items()}
+
+
 def evaluate_checkpoints(
     cfg: DistillConfig, checkpoints: dict[str, str | Path], episodes: int | None = None, seed: int | None = None,
     progress: bool | None = None,
-) -> dict[str, dict]:
-    """Paired closed-loop evaluation of several checkpoints on the same held-out scenarios.
+) -> tuple[dict[str, dict], Any]:
+    """Paired closed-loop evaluation of several checkpoints and the expert on the same held-out episodes.
 
-    ``progress`` (default: the config's ``progress``) shows a bar per closed-loop pass.
+    Returns ``(imitation metrics per checkpoint, the harness's EvaluationResult)``; ``progress`` (default: the
+    config's) shows the harness's bar.
     """
-    progress = cfg.progress if progress is None else progress
+    from learngame.evaluation import evaluate
     from learngame.policies.checkpoint import load_policy
 
-    gen = torch.Generator().manual_seed(cfg.eval.seed if seed is None else seed)
-    params = _sample(cfg, episodes or cfg.eval.episodes, gen)
-    expert, opponent = build_strategies(cfg)
-    reference = expert_reference(params, cfg.player, expert, opponent, cfg.scenario.event_mode, progress)
+    progress = cfg.progress if progress is None else progress
+    episodes = episodes or cfg.eval.episodes
+    seed = cfg.eval.seed if seed is None else seed
+    suite = eval_suite(cfg, episodes, seed, {name: f"checkpoint:{path}" for name, path in checkpoints.items()})
+    res = evaluate(suite, record=[(*_pair(cfg, "expert"), cfg.player)], progress=progress)
+    ref = imitation.reference(res, "expert", "opponent", cfg.player)
     results = {}
     for name, path in checkpoints.items():
         learned = load_policy(path, device=cfg.device, player=cfg.player)
-        _, opponent = build_strategies(cfg)
-        results[name] = paired_evaluation(learned, reference, opponent, cfg.player, cfg.scenario.event_mode,
-                                          progress=progress)
-    return results
+        results[name] = imitation.imitation_metrics(learned, ref, res.episodes_of(*_pair(cfg, name)))
+    return results, res

@@ -146,6 +146,11 @@ class AcceptanceConfig:
     evader ``rhc`` = E_o, ``deceptive`` = E_d)."""
     expert_settings: dict[str, Any] = field(default_factory=dict)
     """Its settings."""
+    matched_margin: bool = True
+    """Also play the expert with the trained player's clearance margin (``pursuer_loss.barrier_margin`` /
+    ``evader_loss.barrier_margin`` as the RHC expert's ``margin``): the matched baseline."""
+    K: int = 1
+    """True-rho draws per scenario (draw 0: the scenario's own; the others from ``true_rho``)."""
     Q: list[float] | None = None
     """Pursuer's risk weights to evaluate at (each scenario keeps its uncertainty mask, Q = q diag(mask));
     ``None``: Q sampled from the distribution."""
@@ -156,6 +161,7 @@ class AcceptanceConfig:
 
     def validate(self, prefix: str = "acceptance") -> None:
         at_least(self.episodes, 1, f"{prefix}.episodes")
+        at_least(self.K, 1, f"{prefix}.K")
         for q in self.Q or []:
             if not (math.isfinite(q) and q >= 0):
                 raise ConfigError(f"{prefix}.Q: every value must be a finite number >= 0, got {q}")
@@ -332,9 +338,11 @@ def held_out(cfg: FinetuneConfig, who: str, loss_module, sides: dict[str, Side],
     row.update({f"val_{k}": float(v) for k, v in terms.items()})
     if cfg.eval.outcomes:
         traj = simulate(params, sides["pursuer"].strategy, sides["evader"].strategy, mode, record_lookahead=False)
+        from learngame.evaluation.metrics import outcome_counts
+
         final = traj[:, -1]
-        for code, name in enumerate(EVENTS, start=1):
-            row[f"true_{name}_rate"] = float((final["outcome"] == code).double().mean())
+        for name, k in outcome_counts(final["outcome"]).items():
+            row[f"true_{name}_rate"] = k / final.batch_size[0]
         row["true_clearance_pursuer_median"] = float(final["clear_p"].median())  # min distance to the true rim
         row["true_clearance_evader_median"] = float(final["clear_e"].median())
         cap = final["outcome"] == Outcome.capture
@@ -516,112 +524,83 @@ def finetune(cfg: FinetuneConfig, out: str | Path | None = None, root: str | Pat
 
 
 # ======================================================================================================
-# Paired evaluation of checkpoints (``learngame finetune --evaluate``)
+# Paired evaluation of checkpoints (``learngame finetune --evaluate``): the evaluation harness
 # ======================================================================================================
 
 
-def _with_Q(params: TensorDict, q: float) -> TensorDict:
-    """Scenarios with the pursuer's risk weight set to ``q`` on each row's uncertain parameters."""
-    out = params.clone()
-    mask = (params["Q"].diagonal(dim1=-2, dim2=-1) > 0).to(params["Q"].dtype)
-    out["Q"] = torch.diag_embed(mask * q)
-    return out
+def eval_suite(cfg: FinetuneConfig, checkpoints: dict[str, str | Path], player: str):
+    """The harness suite of ``--evaluate``: ``acceptance.episodes`` scenarios of the distribution (seed
+    ``acceptance.seed``) with ``acceptance.K`` true-rho draws (``true_rho``), the checkpoints, the expert and,
+    with ``acceptance.matched_margin``, the expert with the trained player's clearance margin (the barrier
+    margin of his loss as the expert's ``margin``), each at every ``acceptance.Q`` (pursuer), against the
+    opponent. Comparisons: every checkpoint against the first one, against the expert and the matched expert."""
+    from learngame.evaluation.config import ComparisonConfig, EntryConfig, sampled_suite
+
+    a = cfg.acceptance
+    qs = list(a.Q) if (a.Q is not None and player == "pursuer") else [None]
+
+    def variants(label: str, spec: str, settings: dict) -> list[EntryConfig]:
+        return [EntryConfig(label if q is None else f"{label} (Q={q:g})", spec, dict(settings), Q=q) for q in qs]
+
+    own: list = []
+    for name, path in checkpoints.items():
+        own += variants(name, f"checkpoint:{checkpoint_path(f'checkpoint:{path}')}", {})
+    experts = []
+    if a.expert is not None:
+        experts.append(f"expert {a.expert}")
+        own += variants(experts[-1], a.expert, a.expert_settings)
+        margin = (cfg.pursuer_loss.barrier_margin if player == "pursuer" else cfg.evader_loss.barrier_margin)
+        if a.matched_margin and margin > 0 and a.expert in ("rhc", "deceptive"):
+            experts.append(f"expert {a.expert} (margin {margin:g})")
+            own += variants(experts[-1], a.expert, {**a.expert_settings, "margin": margin})
+    other = [EntryConfig("opponent", a.opponent if not a.opponent.startswith("checkpoint:") else
+                         f"checkpoint:{checkpoint_path(a.opponent)}", dict(a.opponent_settings))]
+    names = list(checkpoints)
+    comps = []
+    for q in qs:
+        def lab(x: str, q: float | None = q) -> str:
+            return x if q is None else f"{x} (Q={q:g})"
+
+        for name in names[1:]:
+            comps.append(ComparisonConfig(player, lab(name), lab(names[0]), outcomes=list(EVENTS)))
+        for name in names:
+            for e in experts:
+                comps.append(ComparisonConfig(player, lab(name), lab(e), outcomes=list(EVENTS)))
+    pursuers, evaders = (own, other) if player == "pursuer" else (other, own)
+    suite = sampled_suite(f"{cfg.name}-eval", scenario=cfg.scenario, distribution=cfg.distribution, seed=a.seed,  # type: ignore[arg-type]
+                          episodes=a.episodes, pursuers=pursuers, evaders=evaders, comparisons=comps, K=a.K,
+                          true_rho=cfg.true_rho, device=cfg.device, dtype=cfg.dtype)
+    suite.figures = True
+    return suite
 
 
-def evaluate_checkpoints(
-    cfg: FinetuneConfig, checkpoints: dict[str, str | Path], progress: bool = False
-) -> dict[str, Any]:
-    """Paired games of the checkpoints (and ``acceptance.expert``) against ``acceptance.opponent``.
+def evaluate_checkpoints(cfg: FinetuneConfig, checkpoints: dict[str, str | Path], progress: bool = False):
+    """Paired games of the checkpoints (and the expert, and the margin-matched expert) against
+    ``acceptance.opponent``, played and analysed by the evaluation harness (:func:`eval_suite`).
 
-    All checkpoints must hold the same player. Every pairing plays the same scenarios with the same
-    true ``rho`` (drawn by ``true_rho``); with ``acceptance.Q`` the scenarios are replayed at each Q
-    (``Q = q diag(mask)``, the masks drawn from the distribution). Returns ``{"player", "Q", "by_Q":
-    {q: comparison}}`` where each comparison is :func:`learngame.training.evaluation.compare` against
-    the first checkpoint. Everything runs in one batched game (:func:`~learngame.training.evaluation.play_paired`).
+    All checkpoints must hold the same player. Returns the harness's :class:`EvaluationResult`.
     """
-    from learngame.training.evaluation import compare, play_paired
+    from learngame.evaluation import evaluate
 
     if not checkpoints:
         raise ConfigError("--evaluate: give at least one NAME=CHECKPOINT")
-    a = cfg.acceptance
-    players = {name: load_policy(checkpoint_path(f"checkpoint:{p}"), device=cfg.device) for name, p in checkpoints.items()}
-    who = {s.player for s in players.values()}
+    headers = {name: read_header(checkpoint_path(f"checkpoint:{p}")) for name, p in checkpoints.items()}
+    who = {h.get("player") for h in headers.values()}
     if len(who) != 1:
-        raise ConfigError(f"--evaluate: the checkpoints hold different players ({sorted(who)})")
+        raise ConfigError(f"--evaluate: the checkpoints hold different players ({sorted(map(str, who))})")
     player = who.pop()
     if cfg.scenario is None or cfg.distribution is None:
         first = next(iter(checkpoints.values()))
         cfg = replace(cfg, rounds=[player], **{player: SideConfig(f"checkpoint:{first}")})
         cfg = resolve(cfg)
-    other = OTHER[player]
-    opponent = make_strategy(other, a.opponent, a.opponent_settings, cfg.scenario, cfg.device) \
-        if not a.opponent.startswith("checkpoint:") else load_policy(checkpoint_path(a.opponent), cfg.device, other)
-    strategies: dict[str, Strategy] = dict(players)
-    if a.expert is not None:
-        strategies[f"expert {a.expert}"] = make_strategy(player, a.expert, a.expert_settings, cfg.scenario, cfg.device)
-    gen = torch.Generator().manual_seed(a.seed)
-    rho_gen = torch.Generator().manual_seed(a.seed + 7_919)
-    dist = cfg.distribution
-    if a.Q is not None:  # draw the masks with Q > 0 everywhere; the Q values are set per replay
-        dist = replace(dist, Q=(1.0, 1.0), Q_zero_prob=0.0)  # type: ignore[arg-type]
-    base = with_true_rho(
-        sample_params(dist, cfg.scenario, a.episodes, gen, cfg.device, dtype_of(cfg.dtype)),  # type: ignore[arg-type]
-        cfg.true_rho, rho_gen,
-    )
-    q_values = list(a.Q) if a.Q is not None else [None]
-    params = torch.cat([base if q is None else _with_Q(base, q) for q in q_values])
-    pairings = [(name, s, opponent) if player == "pursuer" else (name, opponent, s) for name, s in strategies.items()]
-    results = play_paired(params, pairings, cfg.scenario.event_mode, progress)  # type: ignore[union-attr]
-    by_q = {}
-    B = a.episodes
-    for i, q in enumerate(q_values):
-        part = {}
-        for name, o in results.items():
-            s = slice(i * B, (i + 1) * B)
-            part[name] = type(o)(o.outcome[s], o.t_end[s], o.clear_p[s], o.clear_e[s])
-        by_q["sampled" if q is None else f"{q:g}"] = compare(part, next(iter(checkpoints)))
-    return {"player": player, "opponent": a.opponent, "expert": a.expert, "episodes": B, "seed": a.seed,
-            "true_rho": to_dict(cfg.true_rho), "Q": q_values, "by_Q": by_q}
+    return evaluate(eval_suite(cfg, checkpoints, player), progress=progress)
 
 
-def plot_q_sweep(path: str | Path, result: dict[str, Any]) -> Path:
-    """Pursuer-collision rate against capture rate over Q, one line per strategy, Wilson intervals as bars."""
-    import matplotlib
+def evaluation_markdown(result) -> str:
+    """Rates of every pairing, then the paired comparisons (every outcome, Tango intervals, exact McNemar p)."""
+    from learngame.evaluation.report import comparisons_table, rate_lines
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.4, 4.8))
-    qs = list(result["by_Q"])
-    names = list(result["by_Q"][qs[0]])
-    for name in names:
-        xs, ys, xe, ye = [], [], [], []
-        for q in qs:
-            s = result["by_Q"][q][name]["summary"]
-            xs.append(s["capture_rate"])
-            ys.append(s["pursuer_collision_rate"])
-            xe.append([s["capture_rate"] - s["capture_lo"], s["capture_hi"] - s["capture_rate"]])
-            ye.append([s["pursuer_collision_rate"] - s["pursuer_collision_lo"], s["pursuer_collision_hi"] - s["pursuer_collision_rate"]])
-        line = ax.errorbar(xs, ys, xerr=list(zip(*xe)), yerr=list(zip(*ye)), marker="o", capsize=2, lw=1.2, label=name)
-        for x, y, q in zip(xs, ys, qs):
-            ax.annotate(f"Q={q}", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7, color=line[0].get_color())
-    ax.set_xlabel("capture rate")
-    ax.set_ylabel("pursuer collision rate (true obstacle)")
-    ax.set_title(f"risk / performance trade-off vs {result['opponent']} ({result['episodes']} scenarios per Q, 95% Wilson)",
-                 fontsize=9)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
-
-
-def evaluation_markdown(result: dict[str, Any]) -> str:
-    from learngame.training.evaluation import markdown_table
-
-    parts = []
-    for q, comp in result["by_Q"].items():
-        parts.append(markdown_table(comp, title=f"{result['player']} checkpoints vs {result['opponent']}, Q = {q} "
-                                               f"({result['episodes']} scenarios, true rho {result['true_rho']['kind']})"))
-    return "\n\n".join(parts)
+    cfg = result.config
+    head = (f"{result.scenarios.S} scenarios x K = {result.scenarios.K} true-rho draws ({cfg.monte_carlo.kind}), "
+            f"seed {cfg.seed}; 95% intervals (docs/evaluation.md#statistics)")
+    return "\n".join([head, "", "```", *rate_lines(result), "```", "", comparisons_table(result.comparisons)])

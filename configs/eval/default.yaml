@@ -22,7 +22,7 @@ scenarios:
     uncertainty_models: [[rho_1, rho_2], [rho_1], [rho_2], [speed], [heading]]
     Q: [0.0, 2.0]
     Q_zero_prob: 0.2
-monte_carlo: {K: 2, kind: disc, dev: [0.0, 0.15], keep_scenario_rho: true}
+monte_carlo: {K: 2, kind: disc, radius: [0.0, 0.15], keep_scenario_rho: true}
 pursuers:
   - {name: P_r, strategy: rhc}                 # the RHC expert at the scenario's Q (P_o where Q = 0)
   - {name: learned P (DAgger), strategy: "checkpoint:checkpoints/pursuer_risk_dagger.pt"}
@@ -93,5 +93,5 @@ information:
   - [learned P (DAgger), oracle learned P]
 latency: {decisions: 20}
 gallery: {pairs: 3, panels: 3}
-bootstrap: 2000
+
 workers: 2

@@ -7,7 +7,7 @@ scenarios:
   paper_cases: [DOC_colli, Decept_colli]
   sampled: 4
   scenario: {t_max: 6.0}
-monte_carlo: {K: 2, kind: disc, dev: [0.0, 0.15]}
+monte_carlo: {K: 2, kind: disc, radius: [0.0, 0.15]}
 pursuers:
   - {name: pure pursuit, strategy: pure_pursuit}
   - {name: learned P, strategy: "checkpoint:checkpoints/pursuer_risk_dagger.pt"}
@@ -25,4 +25,4 @@ deception: [[learned E_d, learned E_o]]
 information: [[learned P, informed learned P]]
 latency: {decisions: 5}
 gallery: {pairs: 1, panels: 3}
-bootstrap: 500
+

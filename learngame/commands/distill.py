@@ -1,7 +1,8 @@
 """``learngame distill --config FILE [--set key=value ...] [--out DIR [--resume]]``: BC + DAgger (trainers/distill.py).
 
-With ``--evaluate NAME=CKPT ...`` it trains nothing and prints the paired closed-loop comparison of the
-given checkpoints against the config's expert on held-out scenarios (a markdown table, or JSON).
+With ``--evaluate NAME=CKPT ...`` it trains nothing: the evaluation harness plays the checkpoints and the
+config's expert against its opponent on held-out scenarios (``--episodes``, ``--seed``), and it prints the
+outcome rates (the same lines as ``learngame evaluate``) and the imitation metrics (a markdown table, or JSON).
 
 Progress bars go to stderr by default on a terminal (``--no-progress`` turns them off). A run that fails
 (a wrong dataset, an interrupt) removes the run directory it created when no checkpoint was written yet;
@@ -84,7 +85,8 @@ def _clean_up_failed(path: Path, top: Path, error: BaseException) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from learngame.evaluate_distill import markdown_table
+    from learngame.evaluation.imitation import markdown_table
+    from learngame.evaluation.report import rate_lines
     from learngame.scale import backend_from_args
     from trainers.distill import distill, evaluate_checkpoints, load_distill_config
 
@@ -96,15 +98,19 @@ def run(args: argparse.Namespace) -> int:
         cfg.progress = True
     if args.evaluate:
         ckpts = named_paths(args.evaluate)
-        results = evaluate_checkpoints(cfg, ckpts, episodes=args.episodes, seed=args.seed, progress=cfg.progress)
+        results, res = evaluate_checkpoints(cfg, ckpts, episodes=args.episodes, seed=args.seed, progress=cfg.progress)
+        lines = rate_lines(res)
         if args.out:
-            from learngame.runs import RunDir
+            from learngame.evaluation.report import write_run
 
-            run_dir = RunDir(f"{cfg.name}-eval", out=args.out, config=cfg, seed=cfg.seed, device=cfg.device)
-            run_dir.write_json("evaluation.json", results)
-            run_dir.path("evaluation.md").write_text(markdown_table(results) + "\n")
-            run_dir.finish(status="ok")
-        print(json.dumps(results, indent=2) if args.json else markdown_table(results))
+            write_run(res, args.out)
+            Path(args.out, "imitation.json").write_text(json.dumps(results, indent=2, default=str) + "\n")
+            Path(args.out, "imitation.md").write_text(markdown_table(results) + "\n")
+        if args.json:
+            print(json.dumps({"imitation": results, "metrics": res.metrics, "seed": res.config.seed,
+                              "episodes": res.scenarios.E}, default=str))
+        else:
+            print("\n".join(lines) + "\n\n" + markdown_table(results))
         return 0
     out = Path(args.out) if args.out else _fresh_run_path(cfg.name)
     top = None if args.resume else _first_missing(out)

@@ -31,6 +31,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="DIR", help="run directory (default: runs/<suite name>-<timestamp>)")
     p.add_argument("--workers", type=int, metavar="N", help="processes to spread the pairings over (default: the suite's)")
     p.add_argument("--doc", metavar="FILE", help="also write the report as this markdown page (figures copied next to it)")
+    p.add_argument("--claims", metavar="FILE", help="also write the claims table (confirmatory hypotheses) to this file")
     p.add_argument("--json", action="store_true", help="print the per-pairing metrics as one JSON object on stdout")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="tqdm progress bar with ETA on stderr (default: on a terminal)")
@@ -67,15 +68,15 @@ def run(args: argparse.Namespace) -> int:
         out = f"runs/{suite.name}-{_dt.datetime.now(_dt.timezone.utc).strftime('%Y%m%d-%H%M%S')}"
     progress = args.progress if args.progress is not None else (sys.stderr.isatty() or None)
     res = evaluate(suite, pursuers=_specs(args.pursuers), evaders=_specs(args.evaders), out=out,
-                   progress=progress, workers=args.workers, doc=args.doc, backend=backend)
+                   progress=progress, workers=args.workers, doc=args.doc, backend=backend,
+                   claims_doc=args.claims)
     if args.json:
         print(json.dumps(_jsonable(res.summary())))
         print(f"learngame evaluate: wrote {out}", file=sys.stderr)
         return 0
-    for m in res.metrics:
-        print(f"{m['pursuer']:>24} vs {m['evader']:<24} capture {m['capture_rate']:.2f} [{m['capture_lo']:.2f}, "
-              f"{m['capture_hi']:.2f}]  P collision {m['pursuer_collision_rate']:.2f} [{m['pursuer_collision_lo']:.2f}, "
-              f"{m['pursuer_collision_hi']:.2f}]  E collision {m['evader_collision_rate']:.2f}  timeout {m['timeout_rate']:.2f}")
+    from learngame.evaluation.report import rate_lines
+
+    print("\n".join(rate_lines(res)))
     print(f"{len(res.metrics)} pairings x {res.scenarios.E} episodes in {res.wall_s:.1f} s; wrote {out}"
-          + (f" and {args.doc}" if args.doc else ""))
+          + (f" and {args.doc}" if args.doc else "") + (f" and {args.claims}" if args.claims else ""))
     return 0

@@ -1,9 +1,10 @@
 """``learngame finetune --config FILE [--set key=value ...] [--out DIR]``: RCS fine-tuning (trainers/finetune.py).
 
-With ``--evaluate NAME=CKPT ...`` it trains nothing: the checkpoints (and the config's expert) play the same
-held-out scenarios with sampled true ``rho`` against the config's acceptance opponent, and the paired
-rates, differences (exact McNemar) and capture times are printed as markdown tables (or JSON). For a
-pursuer evaluated at several Q values, ``q_sweep.png`` plots collision against capture rate.
+With ``--evaluate NAME=CKPT ...`` it trains nothing: the evaluation harness plays the checkpoints, the
+config's expert and the expert with the trained player's clearance margin on the same held-out scenarios
+(``acceptance``: seed, episodes, K true-rho draws, Q values) against the acceptance opponent, and prints the
+rates (the same lines as ``learngame evaluate``) and the paired comparisons (Tango intervals, exact McNemar p);
+with ``--out`` the harness's run directory (``report.md``, ``figures/tradeoff.png`` for a Q sweep).
 """
 
 from __future__ import annotations
@@ -28,13 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from learngame.commands.distill import named_paths
-    from trainers.finetune import (
-        evaluate_checkpoints,
-        evaluation_markdown,
-        finetune,
-        load_finetune_config,
-        plot_q_sweep,
-    )
+    from trainers.finetune import evaluate_checkpoints, evaluation_markdown, finetune, load_finetune_config
 
     cfg = load_finetune_config(args.config, args.overrides)
     progress = args.progress if args.progress is not None else (cfg.progress and sys.stderr.isatty())
@@ -44,15 +39,14 @@ def run(args: argparse.Namespace) -> int:
         result = evaluate_checkpoints(cfg, named_paths(args.evaluate), progress=cfg.progress)
         text = evaluation_markdown(result)
         if args.out:
-            from learngame.runs import RunDir
+            from learngame.evaluation.report import write_run
 
-            run_dir = RunDir(f"{cfg.name}-eval", out=args.out, config=cfg, seed=cfg.acceptance.seed, device=cfg.device)
-            run_dir.write_json("evaluation.json", result)
-            run_dir.path("evaluation.md").write_text(text + "\n")
-            if result["player"] == "pursuer" and len(result["by_Q"]) > 1:
-                plot_q_sweep(run_dir.path("q_sweep.png"), result)
-            run_dir.finish(status="ok")
-        print(json.dumps(result, indent=2, default=str) if args.json else text)
+            write_run(result, args.out)
+        if args.json:
+            print(json.dumps({"metrics": result.metrics, "comparisons": result.comparisons, "seed": result.config.seed,
+                              "episodes": result.scenarios.E}, default=str))
+        else:
+            print(text)
         return 0
     summary = finetune(cfg, out=args.out)
     if args.json:

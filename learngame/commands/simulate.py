@@ -14,7 +14,9 @@ one line on stdout (the run directory is reported on stderr then)::
      "figures": {"episode": K, "files": [...]}, "config": {...resolved config...}}
 
 Outcomes are the referee's names (``learngame.game.events.EVENTS``). Rates carry 95% Wilson score
-intervals (``scipy.stats.binomtest``).
+intervals (:func:`learngame.evaluation.stats.rate`) when the episodes are independent draws of a
+distribution; N copies of one scenario are one deterministic game: ``"ci95": null`` and
+``"interval": "deterministic: N copies of one game"``.
 """
 
 from __future__ import annotations
@@ -66,35 +68,45 @@ def default_snapshot_times(t_end: float) -> list[float]:
     return [round(0.15 * t_end, 6), round(0.5 * t_end, 6), t_end]
 
 
-def outcome_counts(rows: list[dict[str, Any]]) -> dict[str, int]:
+INTERVAL = ("95% Wilson score interval (learngame.evaluation.stats.rate; the N episodes are independent draws of the "
+            "config's distribution)")
+COPIES = "deterministic: {n} copies of one game"
+
+
+def aggregate(rows: list[dict[str, Any]], independent: bool) -> dict[str, Any]:
+    """Batch summary: outcome counts, rates, mean end time, worst clearances (``learngame.evaluation``).
+
+    Intervals only where the episodes are independent draws (``independent``: sampled from a distribution).
+    Copies of one scenario are one game played N times by deterministic strategies: the rates carry no
+    interval (``ci95: null``) and ``interval`` says so (``deterministic: N copies of one game``, or that the
+    copies differ).
+    """
+    import numpy as np
+
+    from learngame.evaluation.metrics import outcome_counts
+    from learngame.evaluation.stats import rate
     from learngame.game.events import EVENTS
 
-    counts = {name: 0 for name in EVENTS}
-    for r in rows:
-        counts[r["outcome"]] = counts.get(r["outcome"], 0) + 1
-    return counts
-
-
-INTERVAL = "95% Wilson score interval (scipy.stats.binomtest(k, n).proportion_ci(method='wilson'))"
-
-
-def rate_with_interval(k: int, n: int, confidence: float = 0.95) -> dict[str, Any]:
-    """``{"k", "rate", "ci95": [lo, hi]}``: the rate ``k / n`` with its Wilson score interval."""
-    from scipy.stats import binomtest
-
-    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
-    return {"k": int(k), "rate": k / n, "ci95": [float(ci.low), float(ci.high)]}
-
-
-def aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """Batch summary: outcome counts, rates with 95% intervals, mean end time, worst clearances."""
     n = len(rows)
-    counts = outcome_counts(rows)
+    codes = np.array([EVENTS.index(r["outcome"]) + 1 if r["outcome"] in EVENTS else 0 for r in rows])
+    counts = outcome_counts(codes)
+    if independent:
+        rates = {}
+        for code, name in enumerate(EVENTS, start=1):
+            r = rate(codes == code)
+            rates[name] = {"k": r["k"], "rate": r["rate"], "ci95": [r["lo"], r["hi"]]}
+        interval = INTERVAL
+    else:
+        rates = {name: {"k": k, "rate": k / n, "ci95": None} for name, k in counts.items()}
+        keys = ("outcome", "t_end", "steps")
+        same = all(tuple(r[k] for k in keys) == tuple(rows[0][k] for k in keys) for r in rows)
+        interval = ("deterministic: one game" if n == 1 else COPIES.format(n=n)) if same else (
+            f"{n} runs of one scenario whose outcomes differ (not independent draws of scenarios): no interval")
     return {
         "n": n,
         "counts": counts,
-        "rates": {name: rate_with_interval(k, n) for name, k in counts.items()},
-        "interval": INTERVAL,
+        "rates": rates,
+        "interval": interval,
         "mean_t_end": sum(r["t_end"] for r in rows) / n,
         "min_clearance_pursuer": min(r["min_clearance_pursuer"] for r in rows),
         "min_clearance_evader": min(r["min_clearance_evader"] for r in rows),
@@ -102,6 +114,8 @@ def aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def _fmt_rate(name: str, r: dict[str, Any]) -> str:
+    if r["ci95"] is None:
+        return f"{name} {r['k']} ({100 * r['rate']:.0f}%)"
     lo, hi = r["ci95"]
     return f"{name} {r['k']} ({100 * r['rate']:.0f}%, 95% CI {100 * lo:.0f}-{100 * hi:.0f}%)"
 
@@ -163,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
 
     run_dir = RunDir(args.name, out=args.out, config=cfg, seed=cfg.seed, device=str(device))
     save_trajectory(run_dir.path("trajectory.pt"), traj, params)
-    summary = aggregate(rows)
+    summary = aggregate(rows, independent=cfg.distribution is not None)
     k = args.figure_episode
     games = game_label(cfg.pursuer.strategy, cfg.evader.strategy, params, k)
     figures = []
@@ -202,6 +216,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"... {N - 10} more episodes in {run_dir.path('episodes.csv')}")
         if N > 1:
             print("outcomes: " + "; ".join(_fmt_rate(n, r) for n, r in summary["rates"].items()))
+            if summary["rates"]["capture"]["ci95"] is None:
+                print(summary["interval"])
         if figures:
             print(f"figures show episode {k}: {', '.join(p.name for p in figures)}")
         print(f"wrote {run_dir.root}")

@@ -15,7 +15,6 @@ normal pursuer's information set.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,6 +30,7 @@ from learngame.config import (
     _validate_Q,
     load_config,
 )
+from learngame.uncertainty import TrueRhoConfig
 
 PLAYERS = ("pursuer", "evader")
 INFORMED = "informed:"
@@ -144,37 +144,21 @@ class ScenarioSetConfig:
         self.distribution.validate(f"{prefix}.distribution")
 
 
-MC_KINDS = ("disc", "gaussian", "polar_gaussian")
-
-
 @dataclass
-class MonteCarloConfig:
-    """``K`` true obstacle velocities per scenario, drawn around its nominal ``rho_bar``."""
+class MonteCarloConfig(TrueRhoConfig):
+    """``K`` true obstacle velocities per scenario, drawn around its nominal ``rho_bar`` by the one true-rho
+    sampler (:func:`learngame.uncertainty.sample_true_rho`: ``kind``, ``radius``, ``sigma``, ...)."""
 
     K: int = 2
     """Draws per scenario (each scenario is played K times, once per true rho)."""
-    kind: str = "disc"
-    """``disc``: ``rho = rho_bar + r [cos a, sin a]``, ``r`` uniform in ``dev``, ``a`` uniform (the training
-    distribution's deviation); ``gaussian``: Cartesian normal with standard deviations ``std``;
-    ``polar_gaussian``: speed and heading normal with ``std = (speed, heading in degrees)``."""
-    dev: tuple[float, float] = (0.0, 0.15)
-    """``disc``: range of ``|rho - rho_bar|``."""
-    std: tuple[float, float] = (0.1, 0.1)
-    """``gaussian`` / ``polar_gaussian``: standard deviations."""
     keep_scenario_rho: bool = True
-    """Draw 0 of every scenario is its own true rho (a paper case then plays the paper's obstacle)."""
+    """Draw 0 of every scenario is its own true rho (a paper case then plays the paper's obstacle; a sampled
+    scenario its distribution's ``rho_dev`` draw, as the distillation and fine-tuning data have it)."""
 
     def validate(self, prefix: str = "monte_carlo") -> None:
         if isinstance(self.K, bool) or not isinstance(self.K, int) or self.K < 1:
             raise ConfigError(f"{prefix}.K: must be an integer >= 1, got {self.K!r}")
-        if self.kind not in MC_KINDS:
-            raise ConfigError(f"{prefix}.kind: must be one of {MC_KINDS}, got {self.kind!r}")
-        for name in ("dev", "std"):
-            lo, hi = getattr(self, name)
-            if not (math.isfinite(lo) and math.isfinite(hi)) or lo < 0 or hi < 0:
-                raise ConfigError(f"{prefix}.{name}: must be finite and >= 0, got {[lo, hi]}")
-        if self.dev[0] > self.dev[1]:
-            raise ConfigError(f"{prefix}.dev: low must be <= high, got {list(self.dev)}")
+        super().validate(prefix)
 
 
 @dataclass
@@ -189,6 +173,9 @@ class BlockConfig:
     """Evader entry names (``None``: all)."""
 
 
+FAMILIES = ("confirmatory", "exploratory")
+
+
 @dataclass
 class ComparisonConfig:
     """A paired comparison of two strategies of one player against every opponent both of them play."""
@@ -199,6 +186,22 @@ class ComparisonConfig:
     """Entry name of the first strategy (differences are ``a - b``), e.g. the learned one."""
     b: str = ""
     """Entry name of the second, e.g. its expert."""
+    family: str = "exploratory"
+    """``confirmatory``: its ``outcomes`` against its ``opponents`` are hypotheses of the report's family (Holm
+    adjustment over the whole family, one line each in the claims table); ``exploratory``: shown, labelled,
+    no multiplicity control."""
+    outcomes: list[str] | None = None
+    """The outcomes that are hypotheses (confirmatory) or equivalence claims; ``None``: capture and pursuer
+    collision."""
+    opponents: list[str] | None = None
+    """Opponents of the comparison (``None``: every opponent both strategies play)."""
+    equivalence_margin: float | None = None
+    """With a margin: the ``outcomes`` are equivalence claims, tested by TOST within ``+-margin``."""
+    claim: str = ""
+    """What the comparison claims, in words (the claims table's first column)."""
+
+    def outcome_names(self) -> list[str]:
+        return list(self.outcomes) if self.outcomes is not None else ["capture", "pursuer_collision"]
 
 
 @dataclass
@@ -256,8 +259,9 @@ class EvalSuiteConfig:
     """Batch-1 latency measurement."""
     gallery: GalleryConfig = field(default_factory=GalleryConfig)
     """Snapshot gallery."""
-    bootstrap: int = 2000
-    """Bootstrap resamples of the paired differences (cluster bootstrap over scenarios)."""
+    include_docs: list[str] = field(default_factory=list)
+    """Markdown files (relative to the repository root) whose text the doc page includes as sections, e.g. a
+    generated ``docs/expert_stalls.md``; a missing file is named as not generated yet."""
     workers: int = 1
     """Processes the pairings are spread over (1: one batched rollout in this process)."""
     figures: bool = True
@@ -270,7 +274,7 @@ class EvalSuiteConfig:
             raise ConfigError(f"dtype: must be float32 or float64, got {self.dtype!r}")
         if self.event_mode not in ("discrete", "continuous"):
             raise ConfigError(f"event_mode: must be 'discrete' or 'continuous', got {self.event_mode!r}")
-        for name, low in (("bootstrap", 100), ("workers", 1)):
+        for name, low in (("workers", 1),):
             val = getattr(self, name)
             if isinstance(val, bool) or not isinstance(val, int) or val < low:
                 raise ConfigError(f"{name}: must be an integer >= {low}, got {val!r}")
@@ -295,12 +299,26 @@ class EvalSuiteConfig:
                 for j, n in enumerate(getattr(b, f"{player}s") or []):
                     if n not in names[player]:
                         raise ConfigError(f"blocks[{i}].{player}s[{j}]: unknown {player} entry {n!r} (known: {names[player]})")
+        from learngame.game.events import EVENTS
+
         for i, c in enumerate(self.comparisons):
             if c.player not in PLAYERS:
                 raise ConfigError(f"comparisons[{i}].player: must be 'pursuer' or 'evader', got {c.player!r}")
             for side in ("a", "b"):
                 if getattr(c, side) not in names[c.player]:
                     raise ConfigError(f"comparisons[{i}].{side}: unknown {c.player} entry {getattr(c, side)!r}")
+            if c.family not in FAMILIES:
+                raise ConfigError(f"comparisons[{i}].family: must be one of {FAMILIES}, got {c.family!r}")
+            for j, o in enumerate(c.outcome_names()):
+                if o not in EVENTS:
+                    raise ConfigError(f"comparisons[{i}].outcomes[{j}]: unknown outcome {o!r} (known: {', '.join(EVENTS)})")
+            other = "evader" if c.player == "pursuer" else "pursuer"
+            for j, o in enumerate(c.opponents or []):
+                if o not in names[other]:
+                    raise ConfigError(f"comparisons[{i}].opponents[{j}]: unknown {other} entry {o!r}")
+            m = c.equivalence_margin
+            if m is not None and (isinstance(m, bool) or not isinstance(m, (int, float)) or not 0 < m < 1):
+                raise ConfigError(f"comparisons[{i}].equivalence_margin: must be in (0, 1), got {m!r}")
         for field_name, player in (("deception", "evader"), ("information", "pursuer")):
             for i, pair in enumerate(getattr(self, field_name)):
                 if len(pair) != 2:
@@ -385,3 +403,26 @@ def resolve_checkpoint(spec: str, base: Path | None) -> str:
         if cand.exists():
             return f"checkpoint:{cand}"
     return spec
+
+
+def sampled_suite(
+    name: str, *, scenario: ScenarioConfig, distribution: DistributionConfig, seed: int, episodes: int,
+    pursuers: list[EntryConfig], evaders: list[EntryConfig], comparisons: list[ComparisonConfig] | None = None,
+    K: int = 1, true_rho: TrueRhoConfig | None = None, device: str = "cpu", dtype: str = "float64",
+    event_mode: str | None = None,
+) -> EvalSuiteConfig:
+    """A suite of ``episodes`` scenarios sampled from ``distribution`` (seed ``seed``), each with its own true
+    rho and ``K - 1`` more draws of ``true_rho``: what ``distill --evaluate`` and ``finetune --evaluate`` play.
+
+    The same arguments give the same episodes as ``learngame evaluate`` on a suite file with these values
+    (``scenarios: {paper_cases: [], sampled: episodes, ...}``), so every command prints the same rates.
+    """
+    mc = MonteCarloConfig(K=int(K), keep_scenario_rho=True, **(vars(true_rho) if true_rho is not None else {}))
+    return EvalSuiteConfig(
+        name=name, seed=int(seed), device=device, dtype=dtype, event_mode=event_mode or scenario.event_mode,
+        scenarios=ScenarioSetConfig(paper_cases=[], paper_overrides={}, sampled=int(episodes), scenario=scenario,
+                                    distribution=distribution),
+        monte_carlo=mc, pursuers=list(pursuers), evaders=list(evaders), blocks=[BlockConfig("main")],
+        comparisons=list(comparisons or []), latency=LatencyConfig(decisions=0), gallery=GalleryConfig(pairs=0),
+        workers=1, figures=False, progress=False,
+    )

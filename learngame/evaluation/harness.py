@@ -12,6 +12,7 @@ import torch
 from tensordict import TensorDict
 
 from learngame.evaluation import metrics as M
+from learngame.evaluation import stats as st
 from learngame.evaluation.config import (
     BlockConfig,
     EntryConfig,
@@ -52,6 +53,11 @@ class EvaluationResult:
     deception: list[dict[str, Any]] = field(default_factory=list)
     information: list[dict[str, Any]] = field(default_factory=list)
     latency: list[dict[str, Any]] = field(default_factory=list)
+    claims: list[dict[str, Any]] = field(default_factory=list)
+    """One row per confirmatory hypothesis (:func:`claims`); ``docs/claims.md`` is their table."""
+    decisions: dict[tuple[str, str], TensorDict] = field(default_factory=dict)
+    """Recorded decisions of the pairings named in ``evaluate(record=...)``: ``[M]`` rows with ``row``
+    (episode), ``step``, the player's ``info`` and ``action`` (episode-major)."""
     notes: list[str] = field(default_factory=list)
     wall_s: float = 0.0
     """Seconds from the call to the report (games, batch-1 latency, statistics, figures)."""
@@ -168,6 +174,9 @@ def evaluate(
     workers: int | None = None,
     doc: str | Path | None = None,
     backend: Any = None,
+    instances: dict[str, dict[str, Any]] | None = None,
+    record: list[tuple[str, str, str]] | None = None,
+    claims_doc: str | Path | None = None,
 ) -> EvaluationResult:
     """Play every pursuer entry against every evader entry of the suite on the same episodes; compute metrics.
 
@@ -184,6 +193,11 @@ def evaluate(
         workers: processes (default: the suite's ``workers``).
         doc: also write the report as this markdown file, figures copied next to it (needs ``out``).
         backend: :class:`learngame.scale.Backend`; ``ray`` plays each group as a Ray task (same numbers).
+        instances: ``{player: {label: Strategy}}`` for entries whose strategy is ``instance`` (in-memory
+            policies, e.g. a distillation round's network).
+        record: ``(pursuer, evader, player)`` pairings whose decisions of ``player`` are kept
+            (``result.decisions``; the imitation metrics need the expert's visited states).
+        claims_doc: also write the claims table (:func:`claims`) as this markdown file (needs ``out``).
 
     Returns:
         an :class:`EvaluationResult` (``.episodes`` TensorDict ``[P, E]``, ``.metrics`` table, paired analyses).
@@ -208,22 +222,34 @@ def evaluate(
     cfg.validate()
     if doc is not None and out is None:
         raise ValueError("evaluate: doc needs an out folder (the figures are copied from it)")
+    if claims_doc is not None and out is None:
+        raise ValueError("evaluate: claims_doc needs an out folder")
     scen = build_scenarios(cfg)
-    entries = resolve_entries(cfg)
+    entries = resolve_entries(cfg, instances)
     for player in ("pursuer", "evader"):  # fail on a bad spec before anything is played
         for e in entries[player].values():
             e.make(cfg)
     pairings = build_pairings(cfg, entries)
-    record = cfg.gallery.pairs > 0 and cfg.figures and out is not None
-    played = play_suite(cfg, scen, entries, pairings, record_states=record, progress=cfg.progress, backend=backend)
+    keep_states = cfg.gallery.pairs > 0 and cfg.figures and out is not None
+    index = {(p.pursuer, p.evader): p.index for p in pairings}
+    wanted: dict[int, str] = {}
+    for p_label, e_label, who in record or []:
+        if (p_label, e_label) not in index:
+            raise ValueError(f"evaluate: record names pairing {p_label!r} vs {e_label!r}, which is not played")
+        wanted[index[(p_label, e_label)]] = who
+    played = play_suite(cfg, scen, entries, pairings, record_states=keep_states, progress=cfg.progress,
+                        backend=backend, record=wanted)
     result = analyse(cfg, scen, entries, pairings, played, notes)
+    for g in played.groups:
+        for i, dec in g.recorded.items():
+            result.decisions[(pairings[i].pursuer, pairings[i].evader)] = dec
     result.t0, result.load = t0, load
     result.meta["git_commit"] = commit
     result.wall_s = time.perf_counter() - t0
     if out is not None:
         from learngame.evaluation.report import write_run
 
-        write_run(result, out, doc=doc)
+        write_run(result, out, doc=doc, claims_doc=claims_doc)
     return result
 
 
@@ -231,7 +257,8 @@ def analyse(
     cfg: EvalSuiteConfig, scen: Scenarios, entries: dict[str, dict[str, Entry]], pairings: list[Pairing],
     played: Played, notes: list[str] | None = None,
 ) -> EvaluationResult:
-    """Metrics per pairing, paired comparisons, deception gain, value of information, latency."""
+    """Metrics per pairing, paired comparisons (Holm over the confirmatory family, TOST for equivalence
+    claims), deception gain (also net of the informed pursuer's own gain), value of information, latency."""
     S, K = scen.S, scen.K
     ep = played.episodes
     metrics = []
@@ -240,31 +267,54 @@ def analyse(
         m.update(M.pairing_metrics(ep[p.index], S, K))
         metrics.append(m)
     res = EvaluationResult(cfg, scen, pairings, entries, ep, metrics, notes=list(notes or []), played=played)
-    seed, B = cfg.seed, cfg.bootstrap
-    for c in cfg.comparisons:
+    for ci, c in enumerate(cfg.comparisons):
         opponents = entries["evader" if c.player == "pursuer" else "pursuer"]
         for o in opponents:
+            if c.opponents is not None and o not in c.opponents:
+                continue
             pa, pb = ((c.a, o), (c.b, o)) if c.player == "pursuer" else ((o, c.a), (o, c.b))
             ia, ib = res.index(*pa), res.index(*pb)
             if ia is None or ib is None:
                 continue
-            row = {"player": c.player, "a": c.a, "b": c.b, "opponent": o}
-            row.update(M.compare_rows(ep[ia], ep[ib], S, K, B, seed))
+            row = {"player": c.player, "a": c.a, "b": c.b, "opponent": o, "family": c.family, "comparison": ci,
+                   "claim": c.claim, "hypotheses": ",".join(c.outcome_names()),
+                   "equivalence_margin": c.equivalence_margin}
+            row.update(M.compare_rows(ep[ia], ep[ib], S, K, c.player))
+            if c.equivalence_margin is not None:
+                for code, name in enumerate(M.OUTCOME_NAMES, start=1):
+                    if name in c.outcome_names():
+                        t = st.tost(M.grid(ep[ia]["outcome"] == code, S, K), M.grid(ep[ib]["outcome"] == code, S, K),
+                                    c.equivalence_margin)
+                        row.update({f"{name}_tost_p": t["p"], f"{name}_lo90": t["lo90"], f"{name}_hi90": t["hi90"]})
             res.comparisons.append(row)
+    _holm(res)
+    informed_of = {base: inf for base, inf in cfg.information}
     for dec, orig in cfg.deception:
         for p in entries["pursuer"]:
             i_d, i_o = res.index(p, dec), res.index(p, orig)
             if i_d is None or i_o is None:
                 continue
-            pc = M.difference(ep[i_d]["outcome"] == Outcome.pursuer_collision,
-                              ep[i_o]["outcome"] == Outcome.pursuer_collision, S, K, B, seed)
-            cap = M.difference(ep[i_d]["outcome"] == Outcome.capture, ep[i_o]["outcome"] == Outcome.capture, S, K, B, seed)
-            res.deception.append({
+            pc_d, pc_o = ep[i_d]["outcome"] == Outcome.pursuer_collision, ep[i_o]["outcome"] == Outcome.pursuer_collision
+            pc = M.difference(pc_d, pc_o, S, K)
+            cap = M.difference(ep[i_d]["outcome"] == Outcome.capture, ep[i_o]["outcome"] == Outcome.capture, S, K)
+            row = {
                 "pursuer": p, "deceptive": dec, "original": orig,
                 "pursuer_collision_deceptive": pc["a"], "pursuer_collision_original": pc["b"],
-                "gain": pc["diff"], "gain_lo": pc["lo"], "gain_hi": pc["hi"], "gain_mcnemar_p": pc["mcnemar_p"],
+                "gain": pc["diff"], "gain_lo": pc["lo"], "gain_hi": pc["hi"], "gain_p": pc["p"], "gain_note": pc["note"],
                 "capture_diff": cap["diff"], "capture_diff_lo": cap["lo"], "capture_diff_hi": cap["hi"],
-            })
+                "capture_diff_note": cap["note"],
+            }
+            inf = informed_of.get(p)
+            j_d, j_o = (res.index(inf, dec), res.index(inf, orig)) if inf is not None else (None, None)
+            if j_d is not None and j_o is not None:
+                ic_d = ep[j_d]["outcome"] == Outcome.pursuer_collision
+                ic_o = ep[j_o]["outcome"] == Outcome.pursuer_collision
+                own = M.difference(ic_d, ic_o, S, K)
+                net = M.difference_of_differences(pc_d, pc_o, ic_d, ic_o, S, K)
+                row.update({"informed": inf, "informed_gain": own["diff"], "informed_gain_lo": own["lo"],
+                            "informed_gain_hi": own["hi"], "net_gain": net["mean"], "net_gain_lo": net["lo"],
+                            "net_gain_hi": net["hi"], "net_gain_p": net["p"], "net_gain_note": net["note"]})
+            res.deception.append(row)
     for base, informed in cfg.information:
         for o in entries["evader"]:
             i_b, i_i = res.index(base, o), res.index(informed, o)
@@ -272,9 +322,10 @@ def analyse(
                 continue
             row = {"pursuer": base, "informed": informed, "evader": o}
             for code, name in ((Outcome.capture, "capture"), (Outcome.pursuer_collision, "pursuer_collision")):
-                d = M.difference(ep[i_i]["outcome"] == code, ep[i_b]["outcome"] == code, S, K, B, seed)
+                d = M.difference(ep[i_i]["outcome"] == code, ep[i_b]["outcome"] == code, S, K)
                 row.update({f"{name}_informed": d["a"], f"{name}_base": d["b"], f"{name}_value": d["diff"],
-                            f"{name}_value_lo": d["lo"], f"{name}_value_hi": d["hi"], f"{name}_mcnemar_p": d["mcnemar_p"]})
+                            f"{name}_value_lo": d["lo"], f"{name}_value_hi": d["hi"], f"{name}_p": d["p"],
+                            f"{name}_note": d["note"]})
             row["capture_time_median_informed"] = metrics[i_i]["capture_time_median"]
             row["capture_time_median_base"] = metrics[i_b]["capture_time_median"]
             res.information.append(row)
@@ -289,7 +340,61 @@ def analyse(
             if one is not None:
                 row.update({f"batch1_{k}": v for k, v in one.summary().items()})
             res.latency.append(row)
+    res.claims = claims(res)
     return res
+
+
+def _holm(res: EvaluationResult) -> None:
+    """Holm's adjustment over the report's family: every confirmatory (comparison, opponent, outcome).
+
+    The hypothesis is the difference (``<outcome>_p``) or, with an equivalence margin, the TOST
+    (``<outcome>_tost_p``); the adjusted value goes to ``<outcome>_p_holm``."""
+    keys = []
+    for i, row in enumerate(res.comparisons):
+        if row["family"] != "confirmatory":
+            continue
+        for name in row["hypotheses"].split(","):
+            field_ = f"{name}_tost_p" if row["equivalence_margin"] is not None else f"{name}_p"
+            keys.append((i, name, row[field_]))
+    adjusted = st.holm([p for _, _, p in keys])
+    for (i, name, _), q in zip(keys, adjusted):
+        res.comparisons[i][f"{name}_p_holm"] = q
+    res.meta["family_size"] = len(keys)
+
+
+def claims(res: EvaluationResult) -> list[dict[str, Any]]:
+    """One row per confirmatory hypothesis: the comparison, its estimate and 95% interval (90% for an
+    equivalence claim), the raw and Holm-adjusted p, and what the numbers say (``verdict``)."""
+    out = []
+    for row in res.comparisons:
+        if row["family"] != "confirmatory":
+            continue
+        for name in row["hypotheses"].split(","):
+            equiv = row["equivalence_margin"] is not None
+            p = row[f"{name}_tost_p"] if equiv else row[f"{name}_p"]
+            q = row.get(f"{name}_p_holm", float("nan"))
+            d = row[f"{name}_diff"]
+            if equiv:
+                lo, hi = row[f"{name}_lo90"], row[f"{name}_hi90"]
+                verdict = (f"equivalent within +-{row['equivalence_margin']:g}" if q < 0.05
+                           else f"not shown equivalent within +-{row['equivalence_margin']:g}")
+            else:
+                lo, hi = row[f"{name}_diff_lo"], row[f"{name}_diff_hi"]
+                if row[f"{name}_note"]:
+                    verdict = row[f"{name}_note"]
+                elif q < 0.05:
+                    verdict = f"a {'higher' if d > 0 else 'lower'}"
+                else:
+                    verdict = "not distinguishable"
+            out.append({
+                "id": f"C{len(out) + 1}", "claim": row["claim"], "player": row["player"], "a": row["a"], "b": row["b"],
+                "opponent": row["opponent"], "outcome": name, "a_rate": row[f"{name}_a"], "b_rate": row[f"{name}_b"],
+                "estimate": d, "lo": lo, "hi": hi, "interval": "90% (TOST)" if equiv else "95%",
+                "n10": row[f"{name}_n10"], "n01": row[f"{name}_n01"], "p": p, "p_holm": q,
+                "test": f"TOST, margin {row['equivalence_margin']:g}" if equiv else "difference",
+                "verdict": verdict, "note": row[f"{name}_note"],
+            })
+    return out
 
 
 def _load_average() -> str:

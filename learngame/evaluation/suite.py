@@ -12,7 +12,6 @@ worker processes play them (tests/test_evaluation.py checks it).
 from __future__ import annotations
 
 import json
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -129,23 +128,14 @@ def build_scenarios(cfg: EvalSuiteConfig) -> Scenarios:
 
 
 def _draw_rho(cfg: EvalSuiteConfig, base: TensorDict, S: int, K: int) -> Tensor:
-    mc = cfg.monte_carlo
+    """True rho ``[S, K, 2]``: the one sampler (:func:`learngame.uncertainty.sample_true_rho`) on every
+    (scenario, draw); with ``keep_scenario_rho`` draw 0 is the scenario's own rho."""
+    from learngame.uncertainty import sample_true_rho
+
     gen = torch.Generator().manual_seed(_seed(cfg.seed, 3))
-    rho_bar = base["rho_bar"].unsqueeze(1).expand(S, K, 2)
-    dt = rho_bar.dtype
-    if mc.kind == "disc":
-        r = mc.dev[0] + (mc.dev[1] - mc.dev[0]) * torch.rand(S, K, generator=gen, dtype=dt)
-        a = 2 * math.pi * torch.rand(S, K, generator=gen, dtype=dt)
-        rho = rho_bar + r.unsqueeze(-1) * torch.stack([a.cos(), a.sin()], -1)
-    elif mc.kind == "gaussian":
-        rho = rho_bar + torch.tensor(mc.std, dtype=dt) * torch.randn(S, K, 2, generator=gen, dtype=dt)
-    else:  # polar_gaussian
-        speed = torch.linalg.vector_norm(rho_bar, dim=-1) + mc.std[0] * torch.randn(S, K, generator=gen, dtype=dt)
-        head = torch.atan2(rho_bar[..., 1], rho_bar[..., 0]) + math.radians(mc.std[1]) * torch.randn(
-            S, K, generator=gen, dtype=dt)
-        speed = speed.clamp_min(0.0)
-        rho = torch.stack([speed * head.cos(), speed * head.sin()], -1)
-    if mc.keep_scenario_rho:
+    rows = base[torch.arange(S).repeat_interleave(K)]
+    rho = sample_true_rho(rows, cfg.monte_carlo, gen).reshape(S, K, 2)
+    if cfg.monte_carlo.keep_scenario_rho:
         rho[:, 0] = base["rho"]
     return rho
 
@@ -164,6 +154,9 @@ class Entry:
     config: EntryConfig
     spec: str
     """Registry spec with checkpoint paths resolved (without ``informed:``)."""
+    instance: Any = None
+    """A strategy object to play instead of building ``spec`` (``evaluate(instances=...)``: e.g. the network
+    a distillation round is training, before it is written to a checkpoint)."""
 
     @property
     def informed(self) -> bool:
@@ -182,10 +175,15 @@ class Entry:
     def instance_key(self) -> str:
         """Entries with the same key share one strategy instance in a rollout (the view tells them apart):
         e.g. ``P_r``, ``P_r (Q=1)`` and the informed oracle are one RHC solver over all of their rows."""
+        if self.instance is not None:
+            return f"{self.player}|instance|{self.label}"
         return f"{self.player}|{self.spec}|{json.dumps(self.config.settings, sort_keys=True, default=str)}"
 
     def make(self, cfg: EvalSuiteConfig):
         from learngame.strategies.registry import make_strategy
+
+        if self.instance is not None:
+            return self.instance
 
         try:
             return make_strategy(self.player, self.spec, self.config.settings, cfg.scenarios.scenario, cfg.device)
@@ -193,13 +191,23 @@ class Entry:
             raise ConfigError(f"{self.player}s[{self.label!r}]: {e}") from None
 
 
-def resolve_entries(cfg: EvalSuiteConfig) -> dict[str, dict[str, Entry]]:
-    """Entries per player, by label; checkpoint paths resolved against the suite file's folder."""
+INSTANCE = "instance"
+"""The strategy spec of an entry whose strategy object is handed to ``evaluate(instances=...)``."""
+
+
+def resolve_entries(cfg: EvalSuiteConfig, instances: dict[str, dict[str, Any]] | None = None) -> dict[str, dict[str, Entry]]:
+    """Entries per player, by label; checkpoint paths resolved against the suite file's folder; entries with
+    strategy ``instance`` take their object from ``instances[player][label]``."""
     base = getattr(cfg, "_source", None)
     base = Path(base).resolve().parent if base is not None else None
     out: dict[str, dict[str, Entry]] = {}
     for player, entries in (("pursuer", cfg.pursuers), ("evader", cfg.evaders)):
-        out[player] = {e.label: Entry(e.label, player, e, resolve_checkpoint(e.base_strategy, base)) for e in entries}
+        out[player] = {}
+        for e in entries:
+            obj = (instances or {}).get(player, {}).get(e.label)
+            if e.base_strategy == INSTANCE and obj is None:
+                raise ConfigError(f"{player}s[{e.label!r}]: strategy 'instance' needs a strategy object (evaluate(instances=...))")
+            out[player][e.label] = Entry(e.label, player, e, resolve_checkpoint(e.base_strategy, base), instance=obj)
     return out
 
 
@@ -304,6 +312,9 @@ class GroupResult:
     decisions: TensorDict | None
     steps: int
     wall_s: float
+    recorded: dict[int, TensorDict] = field(default_factory=dict)
+    """Per recorded pairing index: its decisions ``[M]`` (``row`` = episode, ``step``, ``(player, "info")``,
+    ``(player, "action")``), episode-major."""
     cpu_s: float = 0.0
     """CPU time of the process while it played (``time.process_time``): the wall time this group would take
     on an idle core, whatever the load of a shared machine."""
@@ -311,9 +322,12 @@ class GroupResult:
 
 def play_group(
     cfg: EvalSuiteConfig, scen: Scenarios, entries: dict[str, dict[str, Entry]], pairings: list[Pairing],
-    record_states: bool, progress: Any = False,
+    record_states: bool, progress: Any = False, record: dict[int, str] | None = None,
 ) -> GroupResult:
-    """Play ``pairings`` in one batched rollout: rows ``[j E, (j+1) E)`` are pairing ``j`` of the list."""
+    """Play ``pairings`` in one batched rollout: rows ``[j E, (j+1) E)`` are pairing ``j`` of the list.
+
+    ``record`` maps pairing indices to the player whose decisions (information sets and commands) are kept."""
+    record = {p.index: who for p, who in ((p, (record or {}).get(p.index)) for p in pairings) if who is not None}
     E = scen.E
     P = len(pairings)
     params = torch.cat([scen.params] * P)
@@ -339,14 +353,27 @@ def play_group(
     }
     meter = RiskMeter(params, mask, cfg.scenarios.scenario.relevance)
     t0, c0 = time.perf_counter(), time.process_time()
+    players = tuple(sorted(set(record.values())))
+    keep = Record(state=record_states, info=players, outputs=players)
     res = rollout(params, split["pursuer"], split["evader"], mode=cfg.event_mode, pursuer_view=view,
-                  record=Record(state=True) if record_states else None, observers=[meter], progress=progress)
+                  record=keep if keep.any else None, observers=[meter], progress=progress)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    dec = res.decisions.cpu() if res.decisions is not None else None
+    recorded: dict[int, TensorDict] = {}
+    if record:
+        allrows = res.episode_major().cpu()
+        for j, pr in enumerate(pairings):
+            who = record.get(pr.index)
+            if who is None:
+                continue
+            sub = allrows[(allrows["row"] >= j * E) & (allrows["row"] < (j + 1) * E)]
+            recorded[pr.index] = TensorDict({"row": sub["row"] - j * E, "step": sub["step"],
+                                             (who, "info"): sub[who, "info"], (who, "action"): sub[who, "out", "action"]},
+                                            batch_size=sub.batch_size)
+    dec = res.decisions.cpu() if (res.decisions is not None and record_states) else None
     return GroupResult(
         pairings=[p.index for p in pairings], final=res.final.cpu(), risk=meter.total.cpu(),
         latency={player: split[player].latency for player in split}, decisions=dec, steps=res.steps, wall_s=wall,
-        cpu_s=cpu,
+        cpu_s=cpu, recorded=recorded,
     )
 
 
@@ -396,19 +423,21 @@ def _play_group_remote(args: tuple) -> GroupResult:
 
 def play_all(
     cfg: EvalSuiteConfig, scen: Scenarios, entries: dict[str, dict[str, Entry]], pairings: list[Pairing],
-    record_states: bool, progress: bool = False, backend: Any = None,
+    record_states: bool, progress: bool = False, backend: Any = None, record: dict[int, str] | None = None,
 ) -> list[GroupResult]:
     """Every group of :func:`plan_groups`, in this process (``workers = 1``: one bar over all of them), in
     ``cfg.workers`` processes (the costliest groups first, each with its own bar), or with a Ray ``backend``
     (:class:`learngame.scale.Backend`) one Ray task per group (the same groups, so the same numbers)."""
     groups = plan_groups(pairings, entries)
+    if record and (cfg.workers > 1 or (backend is not None and not backend.is_local)):
+        raise ValueError("evaluate: recording decisions needs workers = 1 and the local backend")
     if backend is not None and not backend.is_local:
         return _play_on(backend, cfg, scen, entries, groups, record_states, progress)
     if cfg.workers <= 1 or len(groups) == 1:
         total = len(pairings) * scen.E * max_steps(scen.params)
         bar = _bar(total, "evaluate") if progress else None
         try:
-            return [play_group(cfg, scen, entries, g, record_states, progress=bar or False) for g in groups]
+            return [play_group(cfg, scen, entries, g, record_states, progress=bar or False, record=record) for g in groups]
         finally:
             if bar is not None:
                 bar.close()
@@ -490,10 +519,10 @@ class Played:
 
 def play_suite(
     cfg: EvalSuiteConfig, scen: Scenarios, entries: dict[str, dict[str, Entry]], pairings: list[Pairing],
-    record_states: bool = False, progress: bool = False, backend: Any = None,
+    record_states: bool = False, progress: bool = False, backend: Any = None, record: dict[int, str] | None = None,
 ) -> Played:
     t0 = time.perf_counter()
-    groups = play_all(cfg, scen, entries, pairings, record_states, progress, backend)
+    groups = play_all(cfg, scen, entries, pairings, record_states, progress, backend, record)
     P, E = len(pairings), scen.E
     fields = {"outcome": torch.long, "t_end": scen.params["t_max"].dtype, "steps": torch.long,
               "clear_p": scen.params["t_max"].dtype, "clear_e": scen.params["t_max"].dtype,

@@ -7,9 +7,9 @@
 - :mod:`~learngame.training.fit`: optimiser, LR schedules, early stopping, the resumable supervised fit loop.
 - :mod:`~learngame.training.bookkeeping`: run directory, checkpoints with provenance, atomic resume state.
 - :mod:`~learngame.training.plots`: learning-curve figures.
-- :mod:`~learngame.training.uncertainty`: the true obstacle velocity drawn around ``rho_bar``.
-- :mod:`~learngame.training.evaluation`: a minimal paired evaluation with Wilson / exact McNemar intervals
-  (to be replaced by the evaluation harness).
+- the true obstacle velocity drawn around ``rho_bar`` is :mod:`learngame.uncertainty` (re-exported here), the
+  one sampler that the evaluation harness uses too; evaluation games and their statistics are
+  :mod:`learngame.evaluation` (the trainers' ``--evaluate`` modes call it).
 """
 
 from learngame.training.bookkeeping import TrainingRun, atomic_save, expert_source_digest, make_logger
@@ -27,7 +27,7 @@ from learngame.training.losses import (
     total_loss,
 )
 from learngame.training.plots import Panel, plot_curves
-from learngame.training.uncertainty import TrueRhoConfig, sample_true_rho, with_true_rho
+from learngame.uncertainty import TrueRhoConfig, sample_true_rho, with_true_rho
 
 __all__ = [
     "HEADING_LOSSES",

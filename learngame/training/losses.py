@@ -27,7 +27,7 @@ from torch import Tensor, nn
 from torchrl.objectives import LossModule
 
 from learngame.config import ConfigError
-from learngame.evaluate_distill import heading_error_deg
+from learngame.evaluation.imitation import heading_error_deg
 from learngame.game.dynamics import (
     capture_distance,
     constraint_g,

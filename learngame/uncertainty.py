@@ -1,8 +1,10 @@
 """The true obstacle velocity ``rho``, drawn around the nominal ``rho_bar`` that the pursuer knows (Sec. 2).
 
-Only the referee and the evader read the draw; the pursuer's information set never holds ``rho``.
-:func:`sample_true_rho` replaces ``params["rho"]`` of a batch of scenarios; ``rho_bar`` and everything
-else stay as they are, so the same scenarios can be replayed against other draws.
+The one sampler of true obstacles: fine-tuning draws its training and held-out games with it, and the
+evaluation harness its Monte Carlo draws (:class:`learngame.evaluation.config.MonteCarloConfig` extends
+:class:`TrueRhoConfig`). Only the referee and the evader read the draw; the pursuer's information set never
+holds ``rho``. :func:`sample_true_rho` replaces ``params["rho"]`` of a batch of scenarios; ``rho_bar`` and
+everything else stay as they are, so the same scenarios can be replayed against other draws.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from torch import Tensor
 from learngame.config import ConfigError
 from learngame.game.sensitivity import cartesian_to_polar, polar_to_cartesian
 
-KINDS = ("disc", "gaussian", "model")
+KINDS = ("disc", "gaussian", "model", "polar_gaussian")
 
 
 @dataclass
@@ -29,7 +31,8 @@ class TrueRhoConfig:
     distillation data's ``distribution.rho_dev``); ``gaussian``: ``rho_bar + sigma N(0, I)`` (Cartesian);
     ``model``: Gaussian along the parameters the pursuer's model marks uncertain (``diag Q > 0``: Cartesian
     components with ``sigma``, polar speed with ``sigma_speed``, heading with ``sigma_heading_deg``; every
-    parameter of his parametrisation when his ``Q = 0``)."""
+    parameter of his parametrisation when his ``Q = 0``); ``polar_gaussian``: speed and heading of
+    ``rho_bar`` perturbed by normal draws with ``sigma_speed`` and ``sigma_heading_deg`` (speed clamped at 0)."""
     radius: tuple[float, float] = (0.0, 0.15)
     """``disc``: range of ``|rho - rho_bar|``."""
     sigma: float = 0.08
@@ -65,6 +68,12 @@ def sample_true_rho(params: TensorDict, cfg: TrueRhoConfig, generator: torch.Gen
         rho = bar + r.unsqueeze(-1) * torch.stack([a.cos(), a.sin()], -1)
     elif cfg.kind == "gaussian":
         rho = bar + cfg.sigma * torch.randn(B, 2, generator=generator, **kw)
+    elif cfg.kind == "polar_gaussian":
+        speed = torch.linalg.vector_norm(bar, dim=-1) + cfg.sigma_speed * torch.randn(B, generator=generator, **kw)
+        head = torch.atan2(bar[..., 1], bar[..., 0]) + math.radians(cfg.sigma_heading_deg) * torch.randn(
+            B, generator=generator, **kw)
+        speed = speed.clamp_min(0.0)
+        rho = torch.stack([speed * head.cos(), speed * head.sin()], -1)
     else:
         z = torch.randn(B, 2, generator=generator, **kw)
         diag = params["Q"].to(dev).diagonal(dim1=-2, dim2=-1)
