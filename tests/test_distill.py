@@ -17,7 +17,7 @@ import torch
 from tensordict import TensorDict
 
 from learngame.config import ConfigError
-from learngame.evaluate_distill import expert_reference, heading_error_deg, paired_evaluation, visited_states
+from learngame.evaluation.imitation import heading_error_deg, visited_states
 from learngame.policies.checkpoint import load_policy, read_header
 from learngame.policies.features import PURSUER_FEATURES, feature_dim
 from learngame.policies.mlp import HeadingPolicy, PolicyConfig, PolicyStrategy
@@ -30,6 +30,8 @@ from trainers.distill import (
     angular_loss,
     cosine_loss,
     distill,
+    evaluate_learned,
+    expert_reference,
     load_distill_config,
     rollout_relabel,
 )
@@ -199,37 +201,45 @@ def test_aggregate_split_by_episode_and_caps():
 # ---------------------------------------------------------------------------------------------- evaluation
 
 
-def test_closed_loop_matches_simulate():
-    """Handing only running rows to the strategies changes nothing for memoryless ones (vs simulate)."""
-    from learngame.evaluate_distill import closed_loop
+def _imitation(cfg, n: int, seed: int, learned: dict):
+    ref = expert_reference(cfg, n, seed)
+    return ref, evaluate_learned(cfg, learned, ref, n, seed)
+
+
+def test_expert_reference_is_the_expert_closed_loop():
+    """The harness's recorded expert decisions are the states and commands of simulate's games (same scenarios)."""
+    from learngame.evaluation.suite import build_scenarios
+    from trainers.distill import eval_suite
 
     cfg = load_distill_config(TINY)
-    params = _params(cfg, 10, 8)
-    for mode in ("discrete", "continuous"):
-        ep = closed_loop(params, PurePursuit(), Flee(), mode, record="evader")
-        traj = simulate(params, PurePursuit(), Flee(), mode=mode, record_lookahead=False)
-        assert torch.equal(ep.outcome, traj[:, -1]["outcome"])
-        assert torch.allclose(ep.t_end, traj[:, -1]["t"])
-        info, action, rows = visited_states(traj, params, "evader")
-        assert torch.equal(ep.row, rows)
-        assert torch.allclose(ep.action, action) and torch.allclose(ep.info["x_e"], info["x_e"])
+    ref = expert_reference(cfg, 10, 8)
+    params = build_scenarios(eval_suite(cfg, 10, 8, {})).params
+    traj = simulate(params, PurePursuit(), Flee(), record_lookahead=False)
+    assert torch.equal(ref.episodes["outcome"], traj[:, -1]["outcome"])
+    info, action, rows = visited_states(traj, params, "pursuer")
+    assert torch.equal(ref.row, rows)
+    assert torch.allclose(ref.action, action) and torch.allclose(ref.info["x_p"], info["x_p"])
 
 
 def test_paired_evaluation_truth():
     cfg = load_distill_config(TINY)
-    params = _params(cfg, 12, 6)
-    ref = expert_reference(params, "pursuer", PurePursuit(), Flee())
-    same = paired_evaluation(PurePursuit(), ref, Flee(), "pursuer")
+    ref, res = _imitation(cfg, 12, 6, {"same": PurePursuit(), "bad": Reversed()})
+    same, bad = res["same"], res["bad"]
     assert same["outcome_agreement"] == 1.0
     assert same["heading_error_deg_mean"] == pytest.approx(0.0, abs=1e-4)
     assert same["capture_pairs"] == same["expert_capture"] > 0
     assert same["capture_time_rel_diff_median"] == 0.0 and same["accept_all"]
-    bad = paired_evaluation(Reversed(), ref, Flee(), "pursuer")
+    assert same["capture_note"] == "no discordant pairs"
     assert bad["heading_error_deg_mean"] == pytest.approx(180.0, abs=1e-3)
     assert bad["learned_capture"] == 0 and not bad["accept_all"]
-    # Agreement counted independently from the two simulations.
+    assert bad["capture_diff"] == pytest.approx(-same["expert_capture"] / 12) and bad["capture_diff_hi"] < 0
+    # Agreement counted independently from simulate's games on the same scenarios.
+    from learngame.evaluation.suite import build_scenarios
+    from trainers.distill import eval_suite
+
+    params = build_scenarios(eval_suite(cfg, 12, 6, {})).params
     traj = simulate(params, Reversed(), Flee(), record_lookahead=False)
-    agree = (traj[:, -1]["outcome"] == ref.outcome).double().mean()
+    agree = (traj[:, -1]["outcome"] == ref.episodes["outcome"]).double().mean()
     assert bad["outcome_agreement"] == pytest.approx(float(agree))
 
 
@@ -289,9 +299,8 @@ def test_tiny_run_directory_and_checkpoints(tiny_runs):
     strat = load_policy(run / "checkpoints" / "policy.pt", player="pursuer")
     rounds = tiny_runs["a"]["rounds"]
     cfg = load_distill_config(TINY, FAST)
-    params = _params(cfg, cfg.eval.episodes, cfg.eval.seed)
-    ref = expert_reference(params, "pursuer", PurePursuit(), Flee())
-    m = paired_evaluation(strat, ref, Flee(), "pursuer")  # the reloaded checkpoint reproduces the run's numbers
+    _, res = _imitation(cfg, cfg.eval.episodes, cfg.eval.seed, {"learned": strat})
+    m = res["learned"]  # the reloaded checkpoint reproduces the run's numbers
     assert m["outcome_agreement"] == rounds[-1]["outcome_agreement"]
     assert m["heading_error_deg_mean"] == pytest.approx(rounds[-1]["heading_error_deg_mean"], rel=1e-9)
 
@@ -299,11 +308,9 @@ def test_tiny_run_directory_and_checkpoints(tiny_runs):
 def test_untrained_policy_is_far_from_expert():
     """Sanity of the metric on the same scenarios: a random network is far from the 20-degree bound above."""
     cfg = load_distill_config(TINY, FAST)
-    params = _params(cfg, cfg.eval.episodes, cfg.eval.seed)
-    ref = expert_reference(params, "pursuer", PurePursuit(), Flee())
     torch.manual_seed(0)
     net = HeadingPolicy(feature_dim("pursuer"), PolicyConfig((8,), "tanh"))
-    m = paired_evaluation(PolicyStrategy(net, "pursuer"), ref, Flee(), "pursuer")
+    m = _imitation(cfg, cfg.eval.episodes, cfg.eval.seed, {"random": PolicyStrategy(net, "pursuer")})[1]["random"]
     assert m["heading_error_deg_mean"] > 40.0
 
 
@@ -424,7 +431,7 @@ def test_truncated_saved_dataset_is_a_one_line_config_error(tiny_runs, tmp_path)
 
 
 def test_expert_turns_and_chatter_metrics():
-    from learngame.evaluate_distill import CHATTER_DEG, expert_turns
+    from learngame.evaluation.imitation import CHATTER_DEG, expert_turns
 
     ang = torch.tensor([0.0, 10.0, 20.0, 120.0, 20.0, 0.0, 90.0])
     a = torch.stack([torch.cos(torch.deg2rad(ang)), torch.sin(torch.deg2rad(ang))], -1)
@@ -438,11 +445,10 @@ def test_expert_turns_and_chatter_metrics():
 
 def test_paired_evaluation_reports_expert_chatter():
     cfg = load_distill_config(TINY)
-    ref = expert_reference(_params(cfg, 8, 6), "pursuer", PurePursuit(), Flee())
-    m = paired_evaluation(PurePursuit(), ref, Flee(), "pursuer")
+    res = _imitation(cfg, 8, 6, {"same": PurePursuit(), "bad": Reversed()})[1]
+    m, bad = res["same"], res["bad"]
     # pure pursuit against a fleeing evader turns smoothly: nothing chatters, all states are "smooth"
     assert m["expert_chatter_frac"] == 0.0 and m["heading_error_deg_mean_smooth"] == pytest.approx(0.0, abs=1e-4)
-    bad = paired_evaluation(Reversed(), ref, Flee(), "pursuer")
     assert bad["heading_error_deg_mean_smooth"] == pytest.approx(180.0, abs=1e-3)
 
 

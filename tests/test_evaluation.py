@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -32,67 +31,26 @@ CKPT = ROOT / "checkpoints"
 # ------------------------------------------------------------------------------------------- statistics
 
 
-@pytest.mark.parametrize("k,n", [(0, 10), (3, 10), (41, 64), (64, 64), (7, 200)])
-def test_known_counts_give_scipy_wilson_intervals(k, n):
-    x = np.zeros((n, 1), bool)
-    x[:k] = True
-    r = M.rate(x)
-    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
-    assert r["k"] == k and r["n"] == n and r["rate"] == k / n and r["deff"] == 1.0
-    assert r["lo"] == pytest.approx(ci.low, abs=1e-12) and r["hi"] == pytest.approx(ci.high, abs=1e-12)
-    # the closed form of the Wilson score interval, independently
-    z, p = 1.959963984540054, k / n
-    c = (p + z * z / (2 * n)) / (1 + z * z / n)
-    h = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    assert r["lo"] == pytest.approx(max(0.0, c - h), abs=1e-9) and r["hi"] == pytest.approx(min(1.0, c + h), abs=1e-9)
-
-
-def test_design_effect_of_clustered_draws():
+def test_clustered_rates_and_the_zero_event_rule():
     # identical outcomes within each scenario: K draws carry the information of one game
     s = np.array([1, 0, 0, 1, 1, 0, 0, 0, 1, 0], bool)
-    x = np.repeat(s[:, None], 4, 1)
-    r = M.rate(x)
-    assert r["deff"] == pytest.approx(4.0) and r["n_eff"] == pytest.approx(10.0)
+    r = M.outcome_rates(torch.tensor(np.repeat(s, 4) * 1 + 1), 10, 4)["pursuer_collision"]  # codes 1 / 2
     ci = binomtest(int(s.sum()), 10).proportion_ci(method="wilson")
-    assert (r["lo"], r["hi"]) == pytest.approx((ci.low, ci.high))
-    # no within-scenario correlation (every scenario half and half): the plain interval
-    y = np.tile(np.array([[True, False]]), (20, 1))
-    assert M.design_effect(y) == 1.0
-    # the ANOVA estimator against a direct computation
-    rng = np.random.default_rng(0)
-    z = rng.random((30, 3)) < rng.random((30, 1))
-    m = z.mean(1)
-    msb = 3 * ((m - z.mean()) ** 2).sum() / 29
-    msw = ((z - m[:, None]) ** 2).sum() / (30 * 2)
-    icc = (msb - msw) / (msb + 2 * msw)
-    assert M.design_effect(z) == pytest.approx(1 + 2 * max(icc, 0))
+    assert r["deff"] == pytest.approx(4.0) and (r["lo"], r["hi"]) == pytest.approx((ci.low, ci.high))
+    # no event at all in 64 scenarios x 2 draws: the interval of 0 of S = 64 (not of 128)
+    zero = M.outcome_rates(torch.ones(128, dtype=torch.long), 64, 2)["evader_collision"]
+    assert zero["k"] == 0 and zero["hi"] == pytest.approx(binomtest(0, 64).proportion_ci(method="wilson").high)
 
 
-def test_mcnemar_exact_and_paired_bootstrap():
-    a = np.array([1] * 8 + [0] * 2 + [1] * 5, bool)
-    b = np.array([0] * 8 + [1] * 2 + [1] * 5, bool)
-    m = M.mcnemar_exact(a, b)
-    assert (m["n10"], m["n01"]) == (8, 2)
-    assert m["p"] == pytest.approx(2 * (1 + 10 + 45) / 1024)  # 2 P(X <= 2), X ~ Bin(10, 1/2)
-    assert M.mcnemar_exact(a, a)["p"] == 1.0
-    same = M.paired_difference(a[:, None].astype(float), a[:, None].astype(float))
-    assert same == {"diff": 0.0, "lo": 0.0, "hi": 0.0}
-    # many scenarios: the cluster bootstrap interval approaches the normal one of the per-scenario differences
-    rng = np.random.default_rng(1)
-    S, K = 400, 3
-    pa = rng.random((S, 1))
-    xa = rng.random((S, K)) < pa
-    xb = rng.random((S, K)) < pa * 0.7
-    d = M.paired_difference(xa, xb, resamples=4000, seed=0)
-    ds = xa.mean(1) - xb.mean(1)
-    se = ds.std(ddof=1) / math.sqrt(S)
-    assert d["diff"] == pytest.approx(ds.mean())
-    assert d["lo"] == pytest.approx(ds.mean() - 1.96 * se, abs=0.15 * 1.96 * se)
-    assert d["hi"] == pytest.approx(ds.mean() + 1.96 * se, abs=0.15 * 1.96 * se)
-    # resampling whole scenarios: shuffling draws within a scenario changes nothing
-    perm = np.stack([rng.permutation(K) for _ in range(S)])
-    d2 = M.paired_difference(np.take_along_axis(xa, perm, 1), np.take_along_axis(xb, perm, 1), resamples=4000, seed=0)
-    assert (d2["lo"], d2["hi"]) == pytest.approx((d["lo"], d["hi"]))
+def test_paired_comparison_rows_every_outcome_and_no_discordant_pairs():
+    a = TensorDict({"outcome": torch.tensor([1] * 8 + [2] * 2 + [1] * 6), "t_end": torch.ones(16)}, [16])
+    b = TensorDict({"outcome": torch.tensor([2] * 8 + [1] * 2 + [1] * 6), "t_end": torch.ones(16)}, [16])
+    row = M.compare_rows(a, b, 16, 1)
+    assert (row["capture_n10"], row["capture_n01"]) == (8, 2)
+    assert row["capture_p"] == pytest.approx(2 * (1 + 10 + 45) / 1024)  # exact McNemar: 2 P(X <= 2), X ~ Bin(10, 1/2)
+    assert row["pursuer_collision_p"] == row["capture_p"]
+    assert row["evader_collision_note"] == "no discordant pairs" and row["timeout_note"] == "no discordant pairs"
+    assert row["capture_diff_lo"] < row["capture_diff"] < row["capture_diff_hi"]
 
 
 def test_pairing_metrics_from_known_episodes():
@@ -106,6 +64,7 @@ def test_pairing_metrics_from_known_episodes():
         assert m[f"{name}_k"] == k and m[f"{name}_lo"] == pytest.approx(ci.low) and m[f"{name}_hi"] == pytest.approx(ci.high)
     assert m["capture_time_median"] == 4.0 and (m["capture_time_q25"], m["capture_time_q75"]) == (3.0, 5.0)
     assert m["min_clearance_p_min"] == pytest.approx(-0.1) and m["risk_mean"] == 3.5
+    assert m["risk_lo"] < 3.5 < m["risk_hi"]  # the RCS exposure carries its interval
 
 
 # -------------------------------------------------------------------------------------- suite and specs
@@ -140,7 +99,7 @@ def _suite(**kw) -> EvalSuiteConfig:
         name="t", seed=3,
         pursuers=[EntryConfig("pp", "pure_pursuit"), EntryConfig("lP", f"checkpoint:{CKPT / 'pursuer_risk_dagger.pt'}")],
         evaders=[EntryConfig("flee", "flee"), EntryConfig("lE", f"checkpoint:{CKPT / 'evader_eo_dagger.pt'}")],
-        latency=LatencyConfig(decisions=3), gallery=GalleryConfig(pairs=0), bootstrap=200,
+        latency=LatencyConfig(decisions=3), gallery=GalleryConfig(pairs=0),
     )
     cfg.scenarios.paper_cases = ["DOC_colli", "Desensi_heading"]
     cfg.scenarios.sampled = 3
@@ -159,7 +118,7 @@ def test_monte_carlo_draws_around_rho_bar():
     # draw 0 is the scenario's own rho (DOC_colli: the paper's [0, -0.35]); the others lie in the dev ring
     torch.testing.assert_close(p["rho"][0], torch.tensor([0.0, -0.35], dtype=torch.float64))
     dev = torch.linalg.vector_norm(p["rho"] - p["rho_bar"], dim=-1)[sc.draw > 0]
-    assert bool((dev >= cfg.monte_carlo.dev[0]).all() and (dev <= cfg.monte_carlo.dev[1] + 1e-12).all())
+    assert bool((dev >= cfg.monte_carlo.radius[0]).all() and (dev <= cfg.monte_carlo.radius[1] + 1e-12).all())
     # everything but rho is shared by the K draws of a scenario; draws differ
     for key in ("x_p0", "x_e0", "x_w0", "rho_bar", "Q", "t_max", "dt"):
         v = p[key].reshape(5, 3, *p[key].shape[1:])
@@ -170,7 +129,7 @@ def test_monte_carlo_draws_around_rho_bar():
     assert torch.equal(again.params["rho"], p["rho"]) and torch.equal(again.mask, sc.mask)
     # the sampled scenarios' uncertainty model is known even where their Q is 0
     assert bool((sc.mask.sum(-1) >= 1).all())
-    g = _suite(monte_carlo=type(cfg.monte_carlo)(K=2, kind="gaussian", std=(0.05, 0.05), keep_scenario_rho=False))
+    g = _suite(monte_carlo=type(cfg.monte_carlo)(K=2, kind="gaussian", sigma=0.05, keep_scenario_rho=False))
     assert not torch.equal(build_scenarios(g).params["rho"][0], p["rho"][0])
 
 
@@ -306,7 +265,7 @@ def test_tiny_suite_end_to_end_through_the_cli(tmp_path, capsys):
     meta = json.loads((out / "meta.json").read_text())
     assert meta["seed"] == 0 and "torch" in meta["versions"] and "git_commit" in meta
     report = (out / "report.md").read_text()
-    for section in ("## Cross-play", "## Paired comparisons", "## Deception gain", "## Value of information",
+    for section in ("## Cross-play", "## Paired comparisons: exploratory", "## Deception gain", "## Value of information",
                     "## Risk / performance trade-off over Q", "## Decision latency", "## Gallery"):
         assert section in report, section
     text = doc.read_text()
@@ -333,3 +292,106 @@ def test_evaluate_is_a_lazy_attribute_of_the_package():
 
     assert learngame.evaluate is learngame.evaluation.evaluate
     assert Outcome.capture == 1
+
+
+# ----------------------------------------------------------------- claims, multiplicity, metrics that mean it
+
+
+def test_confirmatory_family_holm_tost_and_claims(tmp_path):
+    from learngame.evaluation import stats as st
+    from learngame.evaluation.report import claims_markdown
+
+    cfg = _suite()
+    cfg.latency.decisions = 0
+    cfg.comparisons = [
+        ComparisonConfig("pursuer", "lP", "pp", family="confirmatory", outcomes=["capture", "pursuer_collision"],
+                         opponents=["flee"], claim="learned beats pure pursuit"),
+        ComparisonConfig("evader", "lE", "flee", family="confirmatory", outcomes=["capture"], equivalence_margin=0.5,
+                         claim="learned E_o is as caught as flee"),
+        ComparisonConfig("pursuer", "pp", "lP"),  # exploratory: not in the family
+    ]
+    res = evaluate(cfg)
+    conf = [c for c in res.comparisons if c["family"] == "confirmatory"]
+    assert {c["opponent"] for c in conf if c["player"] == "pursuer"} == {"flee"}  # opponents restrict it
+    raw = []
+    for c in conf:
+        for name in c["hypotheses"].split(","):
+            raw.append(c[f"{name}_tost_p"] if c["equivalence_margin"] else c[f"{name}_p"])
+    adjusted = [c[f"{n}_p_holm"] for c in conf for n in c["hypotheses"].split(",")]
+    assert adjusted == pytest.approx(st.holm(raw)) and res.meta["family_size"] == len(raw) == len(res.claims)
+    assert all("capture_p_holm" not in c for c in res.comparisons if c["family"] == "exploratory")
+    eq = [c for c in res.claims if c["test"].startswith("TOST")]
+    assert eq and all(c["interval"] == "90% (TOST)" for c in eq)
+    text = claims_markdown(res, "learngame evaluate ...")
+    assert "learned beats pure pursuit" in text and f"seed {cfg.seed}" in text and "Holm p" in text
+
+
+def test_net_deception_gain_is_zero_for_a_pursuer_who_ignores_rho():
+    """Pure pursuit ignores the obstacle, so his informed twin plays the same games: his 'deception gain' is
+    all from the evader playing near the obstacle, and the net gain is exactly 0."""
+    cfg = _suite()
+    cfg.latency.decisions = 0
+    cfg.pursuers.append(EntryConfig("ipp", "informed:pure_pursuit"))
+    cfg.evaders.append(EntryConfig("lEd", f"checkpoint:{CKPT / 'evader_ed_dagger.pt'}"))
+    cfg.deception = [["lEd", "lE"]]
+    cfg.information = [["pp", "ipp"]]
+    res = evaluate(cfg)
+    row = next(d for d in res.deception if d["pursuer"] == "pp")
+    assert row["informed"] == "ipp" and row["net_gain"] == 0.0 and row["net_gain_note"] == "no variation"
+    assert row["informed_gain"] == pytest.approx(row["gain"])
+
+
+def test_include_docs_sections(tmp_path):
+    from learngame.evaluation.report import included_sections
+
+    cfg = _suite()
+    part = tmp_path / "stalls.md"
+    part.write_text("# Expert stalls\n\nsome text\n")
+    cfg.include_docs = [str(part), str(tmp_path / "missing.md")]
+    text = included_sections(cfg)
+    assert "## Expert stalls" in text and "some text" in text and "is not generated yet" in text
+
+
+def test_three_commands_print_identical_rates(tmp_path, capsys):
+    """distill --evaluate, finetune --evaluate and evaluate on the same checkpoints, expert, opponent, scenarios
+    and seed play the same episodes and print the same rates (one evaluation path)."""
+    import yaml
+
+    from learngame.config import to_dict
+    from trainers.distill import load_distill_config
+
+    tiny = ROOT / "configs" / "distill" / "tiny.yaml"
+    dcfg = load_distill_config(tiny)
+    ck = {"bc": str(CKPT / "pursuer_risk_bc.pt"), "dagger": str(CKPT / "pursuer_risk_dagger.pt")}
+    n, seed = 10, 11
+    assert cli_main(["distill", "--config", str(tiny), "--evaluate", *(f"{k}={v}" for k, v in ck.items()),
+                     "--episodes", str(n), "--seed", str(seed), "--json", "--no-progress"]) == 0
+    distilled = json.loads(capsys.readouterr().out)
+    ft = ROOT / "configs" / "finetune" / "tiny.yaml"
+    assert cli_main(["finetune", "--config", str(ft), "--evaluate", *(f"{k}={v}" for k, v in ck.items()), "--json",
+                     "--no-progress", "--set", f"scenario.t_max={dcfg.scenario.t_max}", "--set", "acceptance.Q=null",
+                     "--set", "acceptance.matched_margin=false", "--set", f"acceptance.episodes={n}",
+                     "--set", f"acceptance.seed={seed}"]) == 0
+    finetuned = json.loads(capsys.readouterr().out)
+    suite = {"name": "same", "seed": seed, "latency": {"decisions": 0}, "gallery": {"pairs": 0}, "figures": False,
+             "scenarios": {"paper_cases": [], "paper_overrides": {}, "sampled": n, "scenario": to_dict(dcfg.scenario),
+                           "distribution": to_dict(dcfg.distribution)},
+             "monte_carlo": {"K": 1},
+             "pursuers": [{"name": "expert", "strategy": "pure_pursuit"}] + [
+                 {"name": k, "strategy": f"checkpoint:{v}"} for k, v in ck.items()],
+             "evaders": [{"name": "opponent", "strategy": "flee"}]}
+    path = tmp_path / "same.yaml"
+    path.write_text(yaml.safe_dump(suite))
+    assert cli_main(["evaluate", "--config", str(path), "--out", str(tmp_path / "ev"), "--json", "--no-progress"]) == 0
+    evaluated = json.loads(capsys.readouterr().out)
+
+    def rates(metrics, label):
+        m = next(r for r in metrics if r["pursuer"] == label)
+        return {k: m[k] for k in m if k.endswith(("_rate", "_lo", "_hi", "_k")) and not k.startswith("risk")}
+
+    for label in ck:
+        want = rates(evaluated["metrics"], label)
+        assert rates(distilled["metrics"], label) == want and rates(finetuned["metrics"], label) == want
+        assert want["capture_k"] + want["pursuer_collision_k"] + want["evader_collision_k"] + want["timeout_k"] == n
+    assert rates(distilled["metrics"], "expert") == rates(evaluated["metrics"], "expert") == rates(
+        finetuned["metrics"], "expert pure_pursuit")

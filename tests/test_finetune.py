@@ -25,7 +25,6 @@ from learngame.policies.mlp import HeadingPolicy, PolicyConfig, PolicyStrategy
 from learngame.scenario import sample_params
 from learngame.strategies.base import Flee, PurePursuit
 from learngame.training.diff_rollout import GameBatch, Side, clip_rows, pursuer_world, rollout_window
-from learngame.training.evaluation import Outcomes, paired_difference, play_paired, wilson
 from learngame.training.losses import (
     EvaderLoss,
     EvaderObjective,
@@ -34,7 +33,7 @@ from learngame.training.losses import (
     distance_to_go,
     total_loss,
 )
-from learngame.training.uncertainty import TrueRhoConfig, sample_true_rho
+from learngame.uncertainty import TrueRhoConfig, sample_true_rho
 from trainers.finetune import finetune, load_finetune_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -150,7 +149,7 @@ def test_pursuer_terms_against_independent_computations():
     P, E = PolicyStrategy(_policy("pursuer", 8).net, "pursuer"), Flee()
     params = pursuer_world(_params(8, 15))
     params["Q"] = torch.diag_embed(torch.rand(8, 2, generator=torch.Generator().manual_seed(0), dtype=torch.float64))
-    w, _ = rollout_window(GameBatch.start(params), Side(P), Side(E), 7, trained="pursuer")
+    w, later = rollout_window(GameBatch.start(params), Side(P), Side(E), 7, trained="pursuer")
     obj = PursuerObjective(risk_weight=1.0, pursuit_weight=1.0, barrier_weight=0.0, trust_weight=0.0, capture_softness=1e-4)
     terms = PursuerLoss(P.net, None, obj)(w)
     st = w["states"]
@@ -167,6 +166,25 @@ def test_pursuer_terms_against_independent_computations():
         gap, left = d[row, -1] - eps, 20.0 - 0.7
         pursuit.append(c * running_time + min(gap, c * left))
     assert float(terms["loss_pursuit"].detach()) == pytest.approx(float(np.mean(pursuit)), rel=1e-6)
+    # risk_time: horizon = the sensitivity time counted from the window's start (rhc_risk at t - t_0), on the
+    # second window (t_0 = 0.7; in the first one the two readings coincide)
+    w2, _ = rollout_window(later, Side(P), Side(E), 3, trained="pursuer")
+    hor = PursuerLoss(P.net, None, PursuerObjective(**{**vars(obj), "risk_time": "horizon"}))(w2)
+    absolute = PursuerLoss(P.net, None, obj)(w2)
+    s2 = w2["states"]
+    run2 = s2["running"][:, :-1].double()
+    t2 = s2["t"][:, 1:]
+    x_w2 = params["x_w0"][:, None] + params["rho_bar"][:, None] * t2[..., None]
+    from learngame.game.sensitivity import pursuer_rcs, risk_rate
+
+    rate_h = risk_rate(pursuer_rcs(s2["x_p"][:, 1:], x_w2, params["rho_bar"][:, None], t2 - s2["t"][:, :1],
+                                   params["r_o"][:, None], params["polar"][:, None], "logistic"), params["Q"][:, None])
+    assert float(hor["loss_risk"].detach()) == pytest.approx(float((run2 * rate_h).sum(1).mean().detach()), rel=1e-10)
+    assert float(hor["loss_risk"].detach()) < float(absolute["loss_risk"].detach())
+    # risk_budget: only the window risk above the budget is charged
+    budget = float(risk.median().detach())
+    bud = PursuerLoss(P.net, None, PursuerObjective(**{**vars(obj), "risk_budget": budget}))(w)
+    assert float(bud["loss_risk"].detach()) == pytest.approx(float((risk - budget).clamp_min(0).mean().detach()), rel=1e-10)
     one = torch.tensor(1.0)
     assert float(distance_to_go(2 * one, 10 * one, 0.4 * one)) == 2.0  # capture before the limit: the gap
     assert float(distance_to_go(2 * one, 3 * one, 0.4 * one)) == pytest.approx(1.2)  # else what can be closed
@@ -225,39 +243,22 @@ def test_true_rho_distributions():
 # ------------------------------------------------------------------------------------------ evaluation
 
 
-def test_paired_statistics_against_independent_formulas():
-    n, k = 40, 7
-    lo, hi = wilson(k, n)
-    z, p = 1.959963984540054, k / n  # Wilson score interval by hand
-    c = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    assert (lo, hi) == pytest.approx((c - half, c + half), abs=1e-9)
-    a = torch.tensor([2] * 9 + [1] * 2 + [1] * 29)  # 9 collisions only under a, 2 only under b
-    b = torch.tensor([1] * 9 + [2] * 2 + [1] * 29)
-    t = torch.full((40,), 5.0)
-    d = paired_difference(Outcomes(a, t, t, t), Outcomes(b, t, t, t), "pursuer_collision")
-    exact = 2 * sum(math.comb(11, i) for i in range(0, 3)) / 2**11  # two-sided exact McNemar
-    assert d["only_a"] == 9 and d["only_b"] == 2 and d["diff"] == pytest.approx(-7 / 40)
-    assert d["p_mcnemar"] == pytest.approx(exact, rel=1e-9)
-    assert exact > 0.05 and d["diff_lo"] < 0 < d["diff_hi"]  # p = 0.065: the interval holds 0
-    b2 = a.clone()
-    b2[:9] = 1  # now 9 only under a, 0 only under b: p = 2 / 2^9
-    d2 = paired_difference(Outcomes(a, t, t, t), Outcomes(b2, t, t, t), "pursuer_collision")
-    assert d2["p_mcnemar"] == pytest.approx(2 / 2**9) and d2["diff_hi"] < 0
+def test_evaluation_suite_has_the_margin_matched_expert_at_every_Q():
+    """--evaluate plays the expert with the trained player's clearance margin (the matched baseline) next to
+    the plain expert, at every Q, and compares every checkpoint with both."""
+    from trainers.finetune import eval_suite, resolve
 
-
-def test_play_paired_matches_separate_games():
-    from learngame.simulate import simulate
-
-    params = _params(10, 17)
-    params["t_max"] = torch.full_like(params["t_max"], 4.0)
-    net = _policy("pursuer", 10).net
-    learned = PolicyStrategy(net, "pursuer")
-    flee = Flee()
-    res = play_paired(params, [("pp", PurePursuit(), flee), ("net", learned, flee)])
-    for name, strat in (("pp", PurePursuit()), ("net", learned)):
-        final = simulate(params, strat, Flee(), record_lookahead=False)[:, -1]
-        assert torch.equal(res[name].outcome, final["outcome"]) and torch.equal(res[name].t_end, final["t"])
+    cfg = resolve(load_finetune_config(ROOT / "configs" / "finetune" / "pursuer.yaml"))
+    suite = eval_suite(cfg, {"start": "checkpoints/pursuer_risk_dagger.pt", "tuned": "checkpoints/pursuer_risk_finetuned.pt"},
+                       "pursuer")
+    labels = {e.label: e for e in suite.pursuers}
+    for q in cfg.acceptance.Q:
+        m = labels[f"expert rhc (margin 0.15) (Q={q:g})"]
+        assert m.settings["margin"] == cfg.pursuer_loss.barrier_margin and m.Q == q
+        assert labels[f"expert rhc (Q={q:g})"].settings.get("margin", 0.0) == 0.0
+    pairs = {(c.a, c.b) for c in suite.comparisons}
+    assert ("tuned (Q=1)", "expert rhc (margin 0.15) (Q=1)") in pairs and ("tuned (Q=1)", "start (Q=1)") in pairs
+    assert suite.seed == cfg.acceptance.seed and suite.scenarios.sampled == cfg.acceptance.episodes
 
 
 # ------------------------------------------------------------------------------------------ end to end
@@ -334,11 +335,11 @@ def test_cli_finetune_and_evaluate(tiny_runs, tmp_path, capsys):
     assert main(["finetune", "--config", str(TINY), "--evaluate", f"start={ckpt}", f"tuned={tuned}",
                  "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "McNemar" in text and "tuned vs start" in text and "Q = 1" in text
-    result = json.loads((out / "evaluation.json").read_text())
-    assert set(result["by_Q"]) == {"0", "1"} and (out / "q_sweep.png").is_file()
-    s = result["by_Q"]["1"]["expert pure_pursuit"]["summary"]
-    assert sum(s[e] for e in ("capture", "pursuer_collision", "evader_collision", "timeout")) == 12
+    assert "tuned (Q=1) - start (Q=1)" in text and "tuned (Q=0) - expert pure_pursuit (Q=0)" in text
+    result = json.loads((out / "results.json").read_text())
+    assert (out / "figures" / "tradeoff.png").is_file() and (out / "report.md").is_file()
+    m = next(r for r in result["metrics"] if r["pursuer"] == "expert pure_pursuit (Q=1)")
+    assert sum(m[f"{e}_k"] for e in ("capture", "pursuer_collision", "evader_collision", "timeout")) == 12
     assert main(["finetune", "--config", str(TINY), "--set", "window=0"]) == 2
     assert "window" in capsys.readouterr().err
 
@@ -370,14 +371,14 @@ def test_config_errors_name_the_key(override, key):
         load_finetune_config(TINY, extra + [override])
 
 
-@pytest.mark.parametrize("path", sorted((ROOT / "configs" / "finetune").glob("*.yaml")), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", sorted((ROOT / "configs" / "finetune").rglob("*.yaml")), ids=lambda p: p.name)
 def test_shipped_finetune_configs_load(path):
     cfg = load_finetune_config(path)
     assert set(cfg.rounds) <= {"pursuer", "evader"}
 
 
 def test_outcome_codes_are_the_referee_ones():
-    assert int(Outcome.pursuer_collision) == 2  # play_paired / paired_difference index EVENTS from 1
+    assert int(Outcome.pursuer_collision) == 2  # the metrics index EVENTS from 1
 
 
 def test_alternating_rounds_and_an_expert_opponent(tmp_path):

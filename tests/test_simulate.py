@@ -61,3 +61,21 @@ def test_finished_games_are_not_handed_to_the_strategies():
     final = simulate(params, pursuer, Flee())[:, -1]
     assert int(final["step"].min()) < int(final["step"].max()), "games should end at different times"
     assert torch.equal(pursuer.calls, final["step"])
+
+
+def test_summary_intervals_only_for_independent_draws():
+    """simulate --episodes: a distribution's draws get Wilson intervals (the evaluation package's); N copies of one
+    scenario are one deterministic game, said so instead of an interval."""
+    from learngame.commands.simulate import aggregate
+    from learngame.evaluation.stats import rate
+
+    params = _params(4, 5)
+    rows = summarize(simulate(params, PurePursuit(), Flee()))
+    drawn = aggregate(rows, independent=True)
+    k = drawn["counts"]["capture"]
+    r = rate(torch.arange(5).numpy() < k)
+    assert drawn["rates"]["capture"]["ci95"] == [r["lo"], r["hi"]]
+    copies = summarize(simulate(params[[0] * 4], PurePursuit(), Flee()))
+    same = aggregate(copies, independent=False)
+    assert same["interval"] == "deterministic: 4 copies of one game"
+    assert all(v["ci95"] is None for v in same["rates"].values()) and sum(same["counts"].values()) == 4

@@ -288,7 +288,9 @@ def analyse(
                         row.update({f"{name}_tost_p": t["p"], f"{name}_lo90": t["lo90"], f"{name}_hi90": t["hi90"]})
             res.comparisons.append(row)
     _holm(res)
-    informed_of = {base: inf for base, inf in cfg.information}
+    informed_of: dict[str, str] = {}
+    for base, inf in cfg.information:  # a pursuer's first pair names his informed twin
+        informed_of.setdefault(base, inf)
     for dec, orig in cfg.deception:
         for p in entries["pursuer"]:
             i_d, i_o = res.index(p, dec), res.index(p, orig)
@@ -391,6 +393,7 @@ def claims(res: EvaluationResult) -> list[dict[str, Any]]:
                 "opponent": row["opponent"], "outcome": name, "a_rate": row[f"{name}_a"], "b_rate": row[f"{name}_b"],
                 "estimate": d, "lo": lo, "hi": hi, "interval": "90% (TOST)" if equiv else "95%",
                 "n10": row[f"{name}_n10"], "n01": row[f"{name}_n01"], "p": p, "p_holm": q,
+                "agreement": row["agreement"], "agreement_lo": row["agreement_lo"], "agreement_hi": row["agreement_hi"],
                 "test": f"TOST, margin {row['equivalence_margin']:g}" if equiv else "difference",
                 "verdict": verdict, "note": row[f"{name}_note"],
             })

@@ -45,6 +45,8 @@ def pairing_metrics(ep, S: int, K: int) -> dict[str, float]:
     t_cap = np.asarray(ep["t_end"][oc == Outcome.capture].cpu(), dtype=float)
     q25, q50, q75 = st.quantiles(t_cap, (0.25, 0.5, 0.75))
     out.update({"capture_time_median": q50, "capture_time_q25": q25, "capture_time_q75": q75})
+    t_col = np.asarray(ep["t_end"][oc == Outcome.pursuer_collision].cpu(), dtype=float)
+    out["pursuer_collision_time_median"] = st.quantiles(t_col, (0.5,))[0]  # when he hits it (the risk grows like t^2)
     for who in ("p", "e"):
         c = np.asarray(ep[f"clear_{who}"].cpu(), dtype=float)
         out[f"min_clearance_{who}_median"] = st.quantiles(c, (0.5,))[0]

@@ -85,6 +85,8 @@ def claim_cells(c: dict) -> dict[str, str]:
     return {
         "rates": f"{_pp(c['a_rate'], sign=False)}% vs {_pp(c['b_rate'], sign=False)}%",
         "estimate": est, "pairs": f"{c['n10']} vs {c['n01']}", "p": _p(c["p"]), "p_holm": _p(c["p_holm"]),
+        "agreement": f"{_pp(c['agreement'], sign=False)}% [{_pp(c['agreement_lo'], sign=False)}, "
+                     f"{_pp(c['agreement_hi'], sign=False)}]",
     }
 
 
@@ -98,9 +100,9 @@ def claims_table(claims: list[dict]) -> str:
         cell = claim_cells(c)
         rows.append([c["id"], c["claim"] or "", f"{c['a']} - {c['b']}", c["opponent"], c["outcome"], cell["rates"],
                      cell["estimate"] + ("" if c["interval"] == "95%" else " (90%)"), cell["pairs"], c["test"],
-                     cell["p"], cell["p_holm"], c["verdict"]])
+                     cell["p"], cell["p_holm"], c["verdict"], cell["agreement"]])
     return _table(["id", "claim", "a - b", "opponent", "outcome", "rates a vs b", "difference [interval]",
-                   "discordant (a only vs b only)", "test", "p", "Holm p", "what it says"], rows)
+                   "discordant (a only vs b only)", "test", "p", "Holm p", "what it says", "outcome agreement"], rows)
 
 
 def claims_markdown(result, command: str) -> str:
@@ -320,10 +322,11 @@ def markdown(result, figs: dict[str, Any], command: str, fig_prefix: str = "") -
     for m in result.metrics:
         rows.append([m["pursuer"], m["evader"]] + [_ci(m, n) for n in OUTCOME_NAMES] + [
             f"{_f(m['capture_time_median'])} [{_f(m['capture_time_q25'])}, {_f(m['capture_time_q75'])}]",
+            _f(m["pursuer_collision_time_median"]),
             f"{_f(m['min_clearance_p_median'])} / {_f(m['min_clearance_p_min'])}",
             f"{_f(m['min_clearance_e_median'])} / {_f(m['min_clearance_e_min'])}", _risk(m)])
     out.append(_table(["pursuer", "evader", "capture", "P collision", "E collision", "timeout", "capture time",
-                       "clearance P", "clearance E", "RCS exposure"], rows))
+                       "P collision time (median, s)", "clearance P", "clearance E", "RCS exposure"], rows))
     out.append("")
     if result.latency:
         out += ["## Decision latency", "",
@@ -488,7 +491,8 @@ All of it is `learngame/evaluation/stats.py` (tested against independent impleme
 
 USAGE_SECTION = """## Using the harness
 
-    learngame evaluate --config configs/eval/default.yaml --out runs/eval      # this page's suite
+    learngame evaluate --config configs/eval/default.yaml --out runs/eval-default --doc docs/evaluation.md \\
+        --claims docs/claims.md --no-progress                                  # this page and docs/claims.md
     learngame evaluate --quick --out runs/eval-quick                            # seconds (cheap strategies)
     learngame evaluate --config configs/eval/full.yaml --workers 2              # the full design (hours today)
     learngame evaluate --quick --pursuers "pure_pursuit,ckpt=checkpoint:checkpoints/pursuer_risk_dagger.pt@Q=1" \\
@@ -504,7 +508,13 @@ res.comparisons, res.deception, res.information, res.latency  # the paired analy
 
 - **Suites** (`configs/eval/*.yaml`, `learngame.evaluation.config.EvalSuiteConfig`): `pursuers` / `evaders` are
   entries `{name, strategy, settings, Q, uncertainty}`; `blocks` are cross products of entry names (the first
-  is the cross-play matrix); `comparisons`, `deception` and `information` name the paired analyses.
+  is the cross-play matrix); `comparisons`, `deception` and `information` name the paired analyses. A
+  comparison's `family: confirmatory` puts its `outcomes` against its `opponents` into the report's family
+  (Holm; docs/claims.md, with its `claim` text); `equivalence_margin` makes them TOST equivalence claims.
+  `include_docs` names generated pages included as sections (e.g. `docs/expert_stalls.md`).
+- **The same harness behind the trainers.** `learngame distill --evaluate` and `learngame finetune --evaluate`
+  build a suite of sampled scenarios (`learngame.evaluation.config.sampled_suite`) and call `evaluate`:
+  the same checkpoints, scenarios and seed give the same rates as `learngame evaluate` (tested).
   `scenarios` holds the paper cases and the sampled ones, `monte_carlo` the true-rho draws.
 - **Strategy specs** on the command line: `[NAME=]SPEC[@key=value...]`, e.g. `rhc@Q=0` (P_o),
   `rhc@Q=2.5@uncertainty=rho_1+rho_2`, `deceptive@alpha_o=0.5@alpha_d=0.5`, `checkpoint:PATH`,
