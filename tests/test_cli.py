@@ -345,10 +345,10 @@ def test_distill_progress_reaches_the_evaluate_path(tmp_path, capsys):
     capsys.readouterr()
     assert main(["distill", "--config", TINY, "--evaluate", f"bc={ckpt}", "--episodes", "3", "--progress"]) == 0
     cap = capsys.readouterr()
-    assert cap.err.count("closed loop") >= 2, cap.err  # the expert's pass and the checkpoint's
+    assert "evaluate:" in cap.err, cap.err  # the harness's bar (the expert and the checkpoint in one batch)
     assert "| bc |" in cap.out
     assert main(["distill", "--config", TINY, "--evaluate", f"bc={ckpt}", "--episodes", "3", "--no-progress"]) == 0
-    assert "closed loop" not in capsys.readouterr().err
+    assert "evaluate:" not in capsys.readouterr().err
 
 
 def test_failed_distill_leaves_no_run_directory(tmp_path, monkeypatch, capsys):

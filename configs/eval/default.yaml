@@ -55,10 +55,10 @@ pursuers:
   - {name: P_r (Q=0.5), strategy: rhc, Q: 0.5}
   - {name: P_r (Q=1), strategy: rhc, Q: 1.0}
   - {name: P_r (Q=2.5), strategy: rhc, Q: 2.5}
-  - {name: P_r (margin 0.15, Q=0), strategy: rhc, settings: {margin: 0.15}, Q: 0.0}
-  - {name: P_r (margin 0.15, Q=0.5), strategy: rhc, settings: {margin: 0.15}, Q: 0.5}
-  - {name: P_r (margin 0.15, Q=1), strategy: rhc, settings: {margin: 0.15}, Q: 1.0}
-  - {name: P_r (margin 0.15, Q=2.5), strategy: rhc, settings: {margin: 0.15}, Q: 2.5}
+  - {name: P_r (margin 0.15) (Q=0), strategy: rhc, settings: {margin: 0.15}, Q: 0.0}
+  - {name: P_r (margin 0.15) (Q=0.5), strategy: rhc, settings: {margin: 0.15}, Q: 0.5}
+  - {name: P_r (margin 0.15) (Q=1), strategy: rhc, settings: {margin: 0.15}, Q: 1.0}
+  - {name: P_r (margin 0.15) (Q=2.5), strategy: rhc, settings: {margin: 0.15}, Q: 2.5}
   - {name: fine-tuned P (Q=0), strategy: "checkpoint:checkpoints/pursuer_risk_finetuned.pt", Q: 0.0}
   - {name: fine-tuned P (Q=0.5), strategy: "checkpoint:checkpoints/pursuer_risk_finetuned.pt", Q: 0.5}
   - {name: fine-tuned P (Q=1), strategy: "checkpoint:checkpoints/pursuer_risk_finetuned.pt", Q: 1.0}
@@ -80,12 +80,12 @@ blocks:
               learned E_d (fine-tuned)]
   - name: ablation
     pursuers: [FT risk on / margin 0.15, FT risk off / margin 0.15, FT risk on / margin 0, FT risk off / margin 0]
-    evaders: [E_o, E_d, learned E_o (DAgger)]
+    evaders: [E_o, learned E_o (DAgger)]
   - {name: baselines, pursuers: [learned P (DAgger), learned P (fine-tuned), pure pursuit], evaders: [flee]}
   # Q sweep of the expert (plain and margin-matched) and the fine-tuned pursuer
   - name: tradeoff
     pursuers: [P_r (Q=0), P_r (Q=0.5), P_r (Q=1), P_r (Q=2.5),
-               P_r (margin 0.15, Q=0), P_r (margin 0.15, Q=0.5), P_r (margin 0.15, Q=1), P_r (margin 0.15, Q=2.5),
+               P_r (margin 0.15) (Q=0), P_r (margin 0.15) (Q=0.5), P_r (margin 0.15) (Q=1), P_r (margin 0.15) (Q=2.5),
                fine-tuned P (Q=0), fine-tuned P (Q=0.5), fine-tuned P (Q=1), fine-tuned P (Q=2.5)]
     evaders: [E_o]
   - name: information
@@ -138,10 +138,10 @@ comparisons:
   - {player: pursuer, a: learned P (fine-tuned), b: P_r (margin 0.15)}
   - {player: pursuer, a: P_r (margin 0.15), b: P_r}
   - {player: pursuer, a: FT risk on / margin 0.15, b: learned P (fine-tuned)}
-  - {player: pursuer, a: fine-tuned P (Q=0), b: P_r (margin 0.15, Q=0)}
-  - {player: pursuer, a: fine-tuned P (Q=0.5), b: P_r (margin 0.15, Q=0.5)}
-  - {player: pursuer, a: fine-tuned P (Q=1), b: P_r (margin 0.15, Q=1)}
-  - {player: pursuer, a: fine-tuned P (Q=2.5), b: P_r (margin 0.15, Q=2.5)}
+  - {player: pursuer, a: fine-tuned P (Q=0), b: P_r (margin 0.15) (Q=0)}
+  - {player: pursuer, a: fine-tuned P (Q=0.5), b: P_r (margin 0.15) (Q=0.5)}
+  - {player: pursuer, a: fine-tuned P (Q=1), b: P_r (margin 0.15) (Q=1)}
+  - {player: pursuer, a: fine-tuned P (Q=2.5), b: P_r (margin 0.15) (Q=2.5)}
   - {player: evader, a: learned E_o (DAgger), b: E_o}
   - {player: evader, a: learned E_o (BC), b: E_o}
   - {player: evader, a: learned E_o (DAgger), b: learned E_o (BC)}
