@@ -53,7 +53,7 @@ def pairing_metrics(ep, S: int, K: int) -> dict[str, float]:
         out[f"min_clearance_{who}_min"] = float(c.min())
     risk = grid(ep["risk"].double(), S, K)
     r = st.cluster_mean(risk)
-    out["risk_mean"], out["risk_lo"], out["risk_hi"] = r["mean"], r["lo"], r["hi"]
+    out["risk_mean"], out["risk_lo"], out["risk_hi"] = r["mean"], max(0.0, r["lo"]), r["hi"]  # a mean of values >= 0
     out["risk_median"] = st.quantiles(risk, (0.5,))[0]
     return out
 
