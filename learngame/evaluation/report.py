@@ -289,12 +289,12 @@ def markdown(result, figs: dict[str, Any], command: str, fig_prefix: str = "") -
                 "An informed entry with `Q = 0` no longer hedges against an uncertainty he does not have.", ""]
         rows = [[d["pursuer"], d["informed"], d["evader"],
                  f"{_f(d['capture_base'])} -> {_f(d['capture_informed'])}", _diff(d, "capture_value", note="capture_note"),
-                 f"{_f(d['pursuer_collision_base'])} -> {_f(d['pursuer_collision_informed'])}",
-                 _diff(d, "pursuer_collision_value", note="pursuer_collision_note"),
+                 _p(d["capture_p"]), f"{_f(d['pursuer_collision_base'])} -> {_f(d['pursuer_collision_informed'])}",
+                 _diff(d, "pursuer_collision_value", note="pursuer_collision_note"), _p(d["pursuer_collision_p"]),
                  f"{_f(d['capture_time_median_base'])} -> {_f(d['capture_time_median_informed'])}"]
                 for d in result.information]
-        out.append(_table(["pursuer", "informed", "evader", "capture", "capture gain [95%]", "P collision",
-                           "P collision change [95%]", "median capture time (s)"], rows))
+        out.append(_table(["pursuer", "informed", "evader", "capture", "capture gain [95%]", "McNemar p", "P collision",
+                           "P collision change [95%]", "McNemar p", "median capture time (s)"], rows))
         out.append("")
     fams = F.tradeoff_families(result)
     if fams:
