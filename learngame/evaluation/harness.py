@@ -304,7 +304,7 @@ def analyse(
                 "pursuer_collision_deceptive": pc["a"], "pursuer_collision_original": pc["b"],
                 "gain": pc["diff"], "gain_lo": pc["lo"], "gain_hi": pc["hi"], "gain_p": pc["p"], "gain_note": pc["note"],
                 "capture_diff": cap["diff"], "capture_diff_lo": cap["lo"], "capture_diff_hi": cap["hi"],
-                "capture_diff_note": cap["note"],
+                "capture_diff_note": cap["note"], "capture_diff_p": cap["p"],
             }
             inf = informed_of.get(p)
             j_d, j_o = (res.index(inf, dec), res.index(inf, orig)) if inf is not None else (None, None)

@@ -278,10 +278,12 @@ def markdown(result, figs: dict[str, Any], command: str, fig_prefix: str = "") -
                  d.get("informed", "") or "",
                  _diff(d, "informed_gain") if "informed_gain" in d else "",
                  (d["net_gain_note"] or _diff(d, "net_gain")) if "net_gain" in d else "",
-                 _p(d["net_gain_p"]) if "net_gain" in d else "", _diff(d, "capture_diff", note="capture_diff_note")]
+                 _p(d["net_gain_p"]) if "net_gain" in d else "", _diff(d, "capture_diff", note="capture_diff_note"),
+                 _p(d["capture_diff_p"])]
                 for d in result.deception]
         out.append(_table(["pursuer", "evaders", "P collision vs deceptive", "vs original", "gain [95%]", "McNemar p",
-                           "informed pursuer", "his gain [95%]", "net gain [95%]", "p (net)", "capture rate change"], rows))
+                           "informed pursuer", "his gain [95%]", "net gain [95%]", "p (net, t)", "capture rate change",
+                           "McNemar p"], rows))
         out.append("")
     if result.information:
         out += ["## Value of information (exploratory)", "",
