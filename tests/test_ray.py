@@ -181,7 +181,7 @@ def test_evaluate_on_ray_equals_local(ray_backend, monkeypatch):
     n_groups = []
     real_plan = suite_mod.plan_groups
     monkeypatch.setattr(suite_mod, "plan_groups", lambda *a: n_groups.append(len(g := real_plan(*a))) or g)
-    suite = load_suite("quick", ["scenarios.sampled=2", "monte_carlo.K=1", "latency.decisions=0", "bootstrap=100"])
+    suite = load_suite("quick", ["scenarios.sampled=2", "monte_carlo.K=1", "latency.decisions=0"])
     kw = {"pursuers": ["pure_pursuit", "ckpt=checkpoint:checkpoints/pursuer_risk_dagger.pt"],
           "evaders": ["flee", "checkpoint:checkpoints/evader_eo_dagger.pt"]}
     a = evaluate(suite, **kw)
