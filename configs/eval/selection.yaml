@@ -13,8 +13,8 @@ pursuers:
   - {name: P_r (margin 0.15), strategy: rhc, settings: {margin: 0.15}}
   - {name: learned P (DAgger), strategy: "checkpoint:checkpoints/pursuer_risk_dagger.pt"}
   - {name: risk off, strategy: "checkpoint:runs/ablation/risk_off_margin_m/checkpoints/pursuer.pt"}
-  - {name: risk on (w = 1), strategy: "checkpoint:runs/ablation/risk_on_margin_m/checkpoints/pursuer.pt"}
-  - {name: risk w = 3, strategy: "checkpoint:runs/ablation/risk_w3_margin_m/checkpoints/pursuer.pt"}
+  - {name: risk on (weight 1), strategy: "checkpoint:runs/ablation/risk_on_margin_m/checkpoints/pursuer.pt"}
+  - {name: risk weight 3, strategy: "checkpoint:runs/ablation/risk_w3_margin_m/checkpoints/pursuer.pt"}
   - {name: risk budget, strategy: "checkpoint:runs/ablation/risk_budget_margin_m/checkpoints/pursuer.pt"}
   - {name: risk horizon, strategy: "checkpoint:runs/ablation/risk_horizon_margin_m/checkpoints/pursuer.pt"}
 evaders:
@@ -22,8 +22,8 @@ evaders:
   - {name: learned E_o (DAgger), strategy: "checkpoint:checkpoints/evader_eo_dagger.pt"}
 blocks: [{name: main}]
 comparisons:
-  - {player: pursuer, a: risk on (w = 1), b: risk off, outcomes: [capture, pursuer_collision]}
-  - {player: pursuer, a: risk w = 3, b: risk off, outcomes: [capture, pursuer_collision]}
+  - {player: pursuer, a: risk on (weight 1), b: risk off, outcomes: [capture, pursuer_collision]}
+  - {player: pursuer, a: risk weight 3, b: risk off, outcomes: [capture, pursuer_collision]}
   - {player: pursuer, a: risk budget, b: risk off, outcomes: [capture, pursuer_collision]}
   - {player: pursuer, a: risk horizon, b: risk off, outcomes: [capture, pursuer_collision]}
   - {player: pursuer, a: risk off, b: learned P (DAgger), outcomes: [capture, pursuer_collision]}

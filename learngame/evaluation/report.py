@@ -430,7 +430,9 @@ def write_run(result, out: str | Path, doc: str | Path | None = None, argv: list
     rel = {k: f"{Path(v).name}" for k, v in figs.items() if k != "gallery"}
     if "gallery" in figs:
         rel["gallery"] = figs["gallery"]
-    command = " ".join(["learngame"] + argv[1:]) if argv and Path(argv[0]).name in ("learngame", "__main__.py") else (
+    import shlex
+
+    command = "learngame " + shlex.join(argv[1:]) if argv and Path(argv[0]).name in ("learngame", "__main__.py") else (
         "learngame.evaluate(...)")
     if result.t0 is not None:
         result.wall_s = time.perf_counter() - result.t0
