@@ -386,6 +386,8 @@ def claims(res: EvaluationResult) -> list[dict[str, Any]]:
                     verdict = row[f"{name}_note"]
                 elif q < 0.05:
                     verdict = f"a {'higher' if d > 0 else 'lower'}"
+                elif p < 0.05 or lo > 0 or hi < 0:
+                    verdict = "not significant after Holm (alone: a " + ("higher)" if d > 0 else "lower)")
                 else:
                     verdict = "not distinguishable"
             out.append({
