@@ -1,8 +1,11 @@
 """``learngame`` command line: one subcommand per module in :mod:`learngame.commands`.
 
-User mistakes (bad config keys, missing files, unknown strategies) and OS errors (a full disk, a read-only
-folder: the line names the path) print one line on stderr and exit with status 2; there is no traceback
-unless ``LEARNGAME_DEBUG=1``.
+User mistakes (bad config keys, missing files, unknown strategies, an output folder holding another run, work
+too large for this machine) and OS errors (a full disk, a read-only folder: the line names the path) print
+one line on stderr and exit with status 2; Ctrl-C prints one line and exits with 130. There is no traceback
+unless ``LEARNGAME_DEBUG=1``. A run directory of a failed or interrupted command says so in its
+``meta.json`` (``status``), or is removed when nothing but its config had been written
+(:func:`learngame.runs.fail_active`).
 
 Start-up stays cheap: this module imports neither torch nor any command module. ``learngame --help`` lists
 the commands from :data:`COMMANDS`; only the command that runs (or whose ``--help`` is asked for) is
@@ -21,6 +24,16 @@ import sys
 from learngame.config import ConfigError, one_line
 from learngame.scale import ChunkFailedError  # no Ray import: learngame.scale loads Ray only for --backend ray
 
+DESCRIPTION = (
+    "learngame: learned strategies for the pursuit-evasion game with an uncertain moving obstacle "
+    "(Makkapati et al.). Run `learngame COMMAND --help` for a command's options."
+)
+EPILOG = (
+    "Every command takes --set key=value overrides; an error is one line on stderr (exit 2), Ctrl-C exits 130. "
+    "The first use of the RHC experts compiles their numba solvers once per install (`learngame compile` "
+    "does it up front)."
+)
+
 # subcommand name -> module under learngame.commands exposing add_arguments(parser) and run(args) -> int
 COMMANDS = {
     "simulate": ("simulate", "run one episode or a batch and write trajectory, outcome and figures"),
@@ -30,7 +43,11 @@ COMMANDS = {
     "distill": ("distill", "distil neural policies from the experts (BC / DAgger)"),
     "evaluate": ("evaluate", "evaluate strategies against each other (paired, Monte Carlo, intervals, report)"),
     "finetune": ("finetune", "fine-tune distilled policies through differentiable rollouts (RCS risk penalty)"),
+    "compile": ("compile", "compile the RHC experts' numba solvers now (once per install; otherwise at first use)"),
 }
+
+RESUMABLE = {"generate", "distill"}
+"""Commands whose interrupted runs ``--resume`` continues (named in the Ctrl-C line)."""
 
 
 def _available(module: str) -> bool:
@@ -43,11 +60,15 @@ def build_parser(command: str | None = "*") -> argparse.ArgumentParser:
 
     Adding a command's arguments imports its module, so :func:`main` passes the one command it runs.
     """
-    parser = argparse.ArgumentParser(prog="learngame", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="learngame", description=DESCRIPTION, epilog=EPILOG)
     parser.add_argument(
-        "--threads", dest="global_threads", type=int, default=None,
+        "--threads", dest="global_threads", type=int, default=None, metavar="N",
         help="torch intra-op threads (default 1 unless OMP_NUM_THREADS is set: the games' tensors are small, "
         "and extra threads mostly add contention)",
+    )
+    parser.add_argument(
+        "--max-hours", dest="max_hours", type=float, default=None, metavar="H",
+        help="refuse work estimated to take longer than H hours (default 24; LEARNGAME_MAX_HOURS)",
     )
     sub = parser.add_subparsers(dest="command", required=True)
     for name, (module, help_text) in COMMANDS.items():
@@ -65,7 +86,7 @@ def _command_in(argv: list[str]) -> str | None:
     """The subcommand named in ``argv`` (skipping the global options), or ``None``."""
     it = iter(argv)
     for tok in it:
-        if tok == "--threads":
+        if tok in ("--threads", "--max-hours"):
             next(it, None)
         elif tok in COMMANDS:
             return tok
@@ -100,21 +121,57 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser(_command_in(argv))
     args = parser.parse_args(argv)
     _set_threads(args.global_threads)
+    if args.max_hours is not None:
+        if not args.max_hours > 0:
+            print(f"learngame: error: --max-hours: must be > 0, got {args.max_hours}", file=sys.stderr)
+            return 2
+        os.environ["LEARNGAME_MAX_HOURS"] = str(args.max_hours)
+    from learngame import runs
+
+    runs.set_command(args.command)
     try:
         return int(args._run(args) or 0)
-    except (ConfigError, OSError, ValueError, KeyError, ChunkFailedError) as e:
+    except KeyboardInterrupt as e:
         if os.environ.get("LEARNGAME_DEBUG"):
             raise
-        print(f"learngame {args.command}: error: {error_line(e)}", file=sys.stderr)
+        done = runs.fail_active(e)
+        print(f"learngame {args.command}: {interrupted_line(args, done)}", file=sys.stderr)
+        return 130
+    except (ConfigError, OSError, ValueError, KeyError, ChunkFailedError) as e:
+        done = runs.fail_active(e)
+        if os.environ.get("LEARNGAME_DEBUG"):
+            raise
+        line = error_line(e)
+        if isinstance(e, OSError) and e.filename is None and done:  # name at least the folder being written
+            line += f" (while writing into {done[0][0]})"
+        print(f"learngame {args.command}: error: {line}", file=sys.stderr)
         return 2
     except RuntimeError as e:
+        done = runs.fail_active(e)
         from learngame.fsutil import is_torch_write_failure
 
         if os.environ.get("LEARNGAME_DEBUG") or not is_torch_write_failure(e):
             raise
-        print(f"learngame {args.command}: error: torch could not write a file (disk full or not writable?):"
+        where = f" into {done[0][0]}" if done else ""
+        print(f"learngame {args.command}: error: torch could not write a file{where} (disk full or not writable?):"
               f" {one_line(e, 200)}", file=sys.stderr)
         return 2
+    except BaseException as e:  # a bug: the traceback follows, but the run still says it failed
+        runs.fail_active(e)
+        raise
+    finally:
+        runs.set_command(None)
+
+
+def interrupted_line(args: argparse.Namespace, done: list) -> str:
+    """The Ctrl-C line: what was kept and how to go on."""
+    resumable = args.command in RESUMABLE and not getattr(args, "evaluate", None)
+    kept = [str(p) for p, what in done if what != "removed"]
+    if resumable:
+        return "interrupted; --resume continues" + (f" ({kept[0]})" if kept else "")
+    if kept:
+        return f"interrupted; the partial run in {kept[0]} is marked interrupted (rerun with --overwrite)"
+    return "interrupted; nothing was written"
 
 
 def error_line(e: BaseException) -> str:

@@ -641,5 +641,29 @@ def load_config(cls: type, path: str | Path | None = None, overrides: list[str] 
     return cfg
 
 
+def check_device(value: Any, key: str = "device") -> str | None:
+    """``value`` if torch can allocate on it here, else ConfigError naming ``key``: a typo (``banana``), a
+    device this build or machine lacks (``cuda`` on a CPU box, ``cuda:7`` on a one-GPU machine).
+
+    Imports torch (only commands that are about to use it call this). ``None`` passes (the default device).
+    """
+    if value is None:
+        return None
+    if not isinstance(value, str) or not value.strip():
+        raise ConfigError(f"{key}: expected a torch device name such as cpu or cuda, got {quote(value)}")
+    import torch
+
+    try:
+        dev = torch.device(value)
+    except (RuntimeError, ValueError, TypeError):
+        raise ConfigError(f"{key}: {quote(value)} is not a torch device (e.g. cpu, cuda, cuda:1)") from None
+    try:
+        torch.empty(0, device=dev)
+    except (RuntimeError, AssertionError, ValueError) as e:
+        first = one_line(str(e).splitlines()[0] if str(e) else type(e).__name__, QUOTE_LIMIT)
+        raise ConfigError(f"{key}: cannot use device {quote(value)} on this machine ({first})") from None
+    return value
+
+
 def load_game_config(path: str | Path | None = None, overrides: list[str] | None = None) -> GameConfig:
     return load_config(GameConfig, path, overrides)

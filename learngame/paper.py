@@ -202,6 +202,8 @@ class CaseResult:
     traj: TensorDict = field(repr=False)
     params: TensorDict = field(repr=False)
     figure: Path | None = None
+    games: str = ""
+    """The games as played (overrides such as ``scenario.Q=5`` included); ``case.games`` is the paper's."""
 
     @property
     def match(self) -> bool:
@@ -218,7 +220,8 @@ class CaseResult:
 
         return {
             "case": self.case.name,
-            "games": self.case.games,
+            "games": self.games or self.case.games,
+            "paper_games": self.case.games,
             "paper_outcome": self.case.paper_outcome,
             "outcome": self.outcome,
             "match": self.match,
@@ -302,7 +305,17 @@ def run_case(
         config=cfg,
         traj=traj,
         params=params,
+        games=played_games(cfg, params),
     )
+
+
+def played_games(cfg: GameConfig, params: TensorDict | None = None) -> str:
+    """The games a case's config makes the players solve, e.g. ``P_r (Q=5, rho_2) vs E_o`` after ``scenario.Q=5``."""
+    from learngame.plots import game_label
+
+    if params is None:
+        params = scenario_params(cfg.scenario, 1)
+    return game_label(cfg.pursuer.strategy, cfg.evader.strategy, params, 0)
 
 
 def snapshot_times(case: PaperCase, t_end: float, dt: float) -> list[float]:
@@ -474,8 +487,11 @@ def markdown_table(rows: Sequence[CaseResult | dict[str, Any]]) -> str:
     rows = [r.row() if isinstance(r, CaseResult) else r for r in rows]
     order = {n: i for i, n in enumerate(CASE_NAMES)}
     for r in sorted(rows, key=lambda r: order.get(r["case"], len(order))):
+        games = r["games"]
+        if r.get("paper_games") and r["paper_games"] != games:  # an override changed the games (e.g. scenario.Q)
+            games = f"{games} (paper: {r['paper_games']})"
         lines.append(
-            f"| {r['case']} | {r['games']} | {r['paper_outcome']} | {r['outcome']} | {'yes' if r['match'] else '**no**'} "
+            f"| {r['case']} | {games} | {r['paper_outcome']} | {r['outcome']} | {'yes' if r['match'] else '**no**'} "
             f"| {r['t_end']:.2f} | {_fmt(r['min_clearance_pursuer'], '.3f')} | {_fmt(r['min_clearance_evader'], '.3f')} "
             f"| {_mean_max(r['sweeps_pursuer_mean'], r['sweeps_pursuer_max'])} "
             f"| {_mean_max(r['sweeps_evader_mean'], r['sweeps_evader_max'])} "
@@ -527,20 +543,41 @@ def doc_markers(tag: str = "main") -> tuple[str, str]:
 
 
 def update_doc(path: str | Path, block: str, tag: str = "main") -> Path:
-    """Replace the text between the ``tag`` markers in ``path`` by ``block`` (append the markers if absent)."""
-    begin, end = doc_markers(tag)
+    """Replace the text between the ``tag`` markers in ``path`` by ``block``; a new file gets just the block.
+
+    An existing file without the markers is refused (``ValueError``), never appended to or rewritten
+    (:func:`learngame.fsutil.write_marked_block`)."""
+    from learngame.fsutil import write_marked_block
+
+    return write_marked_block(path, *doc_markers(tag), block)
+
+
+def update_doc_blocks(path: str | Path, blocks: dict[str, str]) -> Path:
+    """:func:`update_doc` for several tags at once; a new file gets every block, in this order."""
+    from learngame.fsutil import write_text_atomic
+
     path = Path(path)
-    text = path.read_text() if path.exists() else ""
-    new = f"{begin}\n{block.rstrip()}\n{end}"
-    if begin in text and end in text:
-        pre, rest = text.split(begin, 1)
-        _, post = rest.split(end, 1)
-        text = pre + new + post
-    else:
-        text = (text.rstrip() + "\n\n" if text.strip() else "") + new + "\n"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text)
+    why = doc_problem(path, list(blocks))
+    if why is not None:
+        raise ValueError(f"--doc: {why}")
+    if not path.exists():
+        text = "\n\n".join(f"{b}\n{block.rstrip()}\n{e}" for b, e, block in
+                           ((*doc_markers(t), blk) for t, blk in blocks.items()))
+        return write_text_atomic(path, text + "\n")
+    for tag, block in blocks.items():
+        update_doc(path, block, tag)
     return path
+
+
+def doc_problem(path: str | Path, tags: Sequence[str]) -> str | None:
+    """Why ``--doc path`` would be refused for these tags (checked before any case runs)."""
+    from learngame.fsutil import marked_block_problem
+
+    for tag in tags:
+        why = marked_block_problem(path, *doc_markers(tag))
+        if why is not None:
+            return why
+    return None
 
 
 def run_cases(
@@ -562,7 +599,9 @@ def run_cases(
     for i, case in enumerate(cases, 1):
         t0 = time.perf_counter()
         if log is not None:
-            log(f"[{i}/{len(cases)}] {case.name} ({case.games}, paper: {case.paper_outcome}) ...")
+            games = played_games(load_case_config(case, overrides, mode))
+            also = f"; the paper's: {case.games}" if games != case.games else ""
+            log(f"[{i}/{len(cases)}] {case.name} ({games}{also}; paper's outcome: {case.paper_outcome}) ...")
         res = run_case(case, overrides, mode, device, progress)
         run_dir.write_config(res.config, f"configs/{case.name}.yaml")
         if figures:

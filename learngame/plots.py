@@ -70,10 +70,9 @@ def _new_figure(width: float, height: float, dpi: int = 100, layout: str | None 
 
 
 def _save(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi, bbox_inches="tight")
-    return path
+    from learngame.fsutil import save_figure
+
+    return save_figure(fig, path, dpi=dpi, bbox_inches="tight")  # atomic; a full disk names the file
 
 
 # --------------------------------------------------------------------------------------------------

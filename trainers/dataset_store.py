@@ -11,8 +11,11 @@ Used by :mod:`trainers.generate`; the guarantees (README "Guarantees", ``tests/t
   ordinary ``write`` calls (no writes through a memory map, so a full disk is an ``ENOSPC`` ``OSError``, not
   a ``SIGBUS``), ``fsync``'s every file and folder, writes ``meta.json`` LAST with the size and SHA-256 of
   every file (the completion marker), renames the folder to ``chunk_XXXXXX`` and ``fsync``'s ``chunks/``.
-- **Verification.** :func:`chunk_problem` checks a chunk against its ``meta.json`` (sizes always, hashes on
-  request), so a reader never maps a truncated file and a resume repairs damaged chunks.
+- **Verification.** :func:`chunk_problem` checks a chunk against its ``meta.json`` (every file listed, no
+  file unlisted, sizes always, hashes on request), so a resume repairs damaged chunks.
+- **Reads never write.** :func:`read_td` reads a chunk's tensors with plain read-only ``read`` calls, checking
+  every file's size against the shape and dtype tensordict recorded (a memory map with ``shared=True`` would
+  silently extend a truncated file with zeros, on disk).
 
 The on-disk layout of a chunk is tensordict's memmap layout (``TensorDict.load_memmap`` reads it).
 """
@@ -22,6 +25,7 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
+import math
 import os
 import re
 import shutil
@@ -118,6 +122,50 @@ class _start_lock:  # noqa: N801 - used as a context manager
     def __exit__(self, *exc: Any) -> None:
         fcntl.flock(self.fd, fcntl.LOCK_UN)
         os.close(self.fd)
+
+
+def live_writer(root: Path) -> dict[str, Any] | None:
+    """The holder record of a live writer of the dataset at ``root`` (``None`` if nobody writes it now)."""
+    if fcntl is None:  # pragma: no cover
+        return None
+    for p in sorted((root / WRITERS).glob("shard-*-of-*.lock")):
+        try:
+            fd = os.open(p, os.O_RDWR)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return _holder(p) or {"shard": p.stem}
+        finally:
+            os.close(fd)  # closing drops the probe's lock
+    return None
+
+
+def remove_stub(root: Path, created: Path | None) -> bool:
+    """After a failed first run: remove what it wrote (manifest, lock files, empty ``chunks/``) when no chunk is
+    complete and no other writer is alive, so that a plain re-run is not refused. ``created``: the outermost
+    folder the run created (removed too). Returns whether anything was removed; never raises."""
+    try:
+        with _start_lock(root):
+            if live_writer(root) is not None or any(chunk_indices(root)):
+                return False
+            for p in root.iterdir():
+                if p.name == START_LOCK:
+                    continue
+                if p.is_dir() and not p.is_symlink():
+                    shutil.rmtree(p, ignore_errors=True)
+                else:
+                    p.unlink(missing_ok=True)
+        (root / START_LOCK).unlink(missing_ok=True)
+        if created is not None:
+            for p in (root, *root.parents):
+                if not p.is_relative_to(created):
+                    break
+                p.rmdir()
+    except OSError:
+        return False
+    return True
 
 
 def acquire_writer(root: Path, shard: tuple[int, int], n_chunks: int) -> WriterLock:
@@ -277,6 +325,11 @@ def chunk_problem(folder: Path, version: int, deep: bool = False) -> str | None:
     files = meta.get("files") if isinstance(meta, dict) else None
     if not isinstance(files, dict) or not files:
         return "meta.json lists no files"
+    for dirpath, _, filenames in os.walk(folder):
+        for name in filenames:
+            rel = (Path(dirpath) / name).relative_to(folder).as_posix()
+            if rel != MARKER and rel not in files:
+                return f"{rel} is not listed in meta.json"
     for rel, rec in files.items():
         p = folder / rel
         try:
@@ -293,6 +346,65 @@ def chunk_problem(folder: Path, version: int, deep: bool = False) -> str | None:
             if h.hexdigest() != rec.get("sha256"):
                 return f"{rel} does not match its SHA-256 (corrupted)"
     return None
+
+
+def read_td(prefix: Path) -> TensorDict:
+    """The TensorDict stored in tensordict's memmap layout under ``prefix``, read into memory read-only.
+
+    Unlike ``TensorDict.load_memmap`` (a shared memory map, which extends a short file with zeros), every file
+    is opened ``O_RDONLY`` and must hold exactly ``numel * itemsize`` bytes, else ``ValueError`` naming it.
+    """
+    import torch
+
+    meta_path = prefix / "meta.json"
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{meta_path}: unreadable tensordict metadata ({e.__class__.__name__})") from None
+    if "TensorDict" not in str(meta.get("_type", "TensorDict")):
+        raise ValueError(f"{meta_path}: unsupported tensordict type {meta.get('_type')!r}")
+    shape = [int(x) for x in meta.get("shape", [])]
+    out: dict[str, Any] = {}
+    for key, rec in meta.items():
+        if key in ("shape", "device", "_type") or not isinstance(rec, dict):
+            continue
+        if rec.get("type") == "TensorDict":
+            out[key] = read_td(prefix / key)
+            continue
+        if "dtype" not in rec or rec.get("is_nested"):
+            raise ValueError(f"{meta_path}: unsupported entry {key!r}")
+        dtype = getattr(torch, str(rec["dtype"]).removeprefix("torch."), None)
+        if not isinstance(dtype, torch.dtype):
+            raise ValueError(f"{meta_path}: {key!r} has an unknown dtype {rec['dtype']!r}")
+        tshape = [int(x) for x in rec["shape"]]
+        numel = math.prod(tshape)
+        want = numel * dtype.itemsize
+        path = prefix / f"{key}.memmap"
+        if numel == 0:
+            out[key] = torch.empty(tshape, dtype=dtype)
+            continue
+        try:
+            fd = os.open(path, os.O_RDONLY)
+        except OSError as e:
+            raise with_path(e, path) from None
+        try:
+            size = os.fstat(fd).st_size
+            if size != want:
+                raise ValueError(f"{path}: holds {size} bytes, its shape {tshape} and dtype need {want} (truncated or "
+                                 "damaged); rerun generate with --resume to repair the chunk")
+            buf = bytearray(want)
+            view, got = memoryview(buf), 0
+            while got < want:
+                n = os.readv(fd, [view[got:]])
+                if n == 0:
+                    raise ValueError(f"{path}: shorter than {want} bytes while reading")
+                got += n
+        except OSError as e:
+            raise with_path(e, path) from None
+        finally:
+            os.close(fd)
+        out[key] = torch.frombuffer(buf, dtype=torch.uint8).view(dtype).reshape(tshape)
+    return TensorDict(out, batch_size=shape)
 
 
 def chunk_indices(root: Path) -> list[int]:

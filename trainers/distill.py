@@ -437,16 +437,14 @@ SAMPLE_KEYS = ("obs", "target", "episode", "round", "val", "step")
 
 
 def save_samples(path: Path, data: TensorDict, cfg: DistillConfig) -> Path:
-    """Write relabelled samples as plain tensors plus the player/expert they belong to (atomic)."""
-    import os
+    """Write relabelled samples as plain tensors plus the player/expert they belong to (atomic; a full disk is
+    an ``OSError`` naming the file and leaves no temporary file)."""
+    from learngame.fsutil import torch_save_atomic
 
     blob = {k: data[k].cpu() for k in SAMPLE_KEYS}
     blob["meta"] = {"format": "learngame-distill-samples", "player": cfg.player, "expert": to_dict(cfg.expert),
                     "feature_names": list(_input_names(cfg))}
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(blob, tmp)
-    os.replace(tmp, path)
-    return path
+    return torch_save_atomic(blob, path)
 
 
 def _input_names(cfg: DistillConfig) -> tuple[str, ...]:
@@ -484,9 +482,10 @@ def _saved_samples(cfg: DistillConfig, path: Path) -> tuple[TensorDict, int, dic
     return samples, int(episode_ids.numel()), {}
 
 
-def dataset_samples(cfg: DistillConfig) -> tuple[TensorDict, int, dict[str, int]]:
+def dataset_samples(cfg: DistillConfig, allow_partial: bool = False) -> tuple[TensorDict, int, dict[str, int]]:
     """The BC round's samples from a generated expert dataset (a ``learngame generate`` folder) or from a
-    previous run's ``dataset.pt``: ``(samples, n_episodes, outcome counts)``."""
+    previous run's ``dataset.pt``: ``(samples, n_episodes, outcome counts)``. A generated dataset with chunks
+    missing (or marked incomplete) is refused unless ``allow_partial``."""
     from learngame.evaluate_distill import outcome_counts
     from trainers.generate import load_dataset, load_episodes, read_manifest
 
@@ -500,7 +499,7 @@ def dataset_samples(cfg: DistillConfig) -> tuple[TensorDict, int, dict[str, int]
     want = {"strategy": cfg.expert.strategy, "settings": dict(cfg.expert.settings)}
     if used and (used.get("strategy"), dict(used.get("settings") or {})) != (want["strategy"], want["settings"]):
         raise ConfigError(f"dataset: {path} holds a {cfg.player} expert {used}, the config's expert is {want}")
-    steps = load_dataset(path, device=cfg.device)
+    steps = load_dataset(path, require_complete=not allow_partial, device=cfg.device)
     episode_ids, row = torch.unique(steps["episode"], return_inverse=True)
     kind = cfg.policy.features
     info = steps[(cfg.player, "info")]
@@ -515,7 +514,7 @@ def dataset_samples(cfg: DistillConfig) -> tuple[TensorDict, int, dict[str, int]
          "row": row, "step": steps["step"]},
         batch_size=steps.batch_size,
     )
-    return samples, int(episode_ids.numel()), outcome_counts(load_episodes(path)["outcome"])
+    return samples, int(episode_ids.numel()), outcome_counts(load_episodes(path, require_complete=not allow_partial)["outcome"])
 
 
 def mirrored(cfg: DistillConfig, train: TensorDict) -> TensorDict:
@@ -588,12 +587,13 @@ def _load_round_data(run: TrainingRun, r: int, data: Aggregate, device: str) -> 
 
 def distill(
     cfg: DistillConfig, out: str | Path | None = None, root: str | Path = "runs", resume: bool = False,
-    backend: Any = None,
+    backend: Any = None, allow_partial: bool = False,
 ) -> dict[str, Any]:
     """Run BC + DAgger as configured; returns a summary (paths, per-round metrics).
 
     ``backend`` (:class:`learngame.scale.Backend`) runs the rollout-and-relabel batches locally or as Ray
-    tasks; the run's files are the same either way.
+    tasks; the run's files are the same either way. ``allow_partial`` trains on a generated dataset with
+    chunks missing (refused otherwise).
 
     ``resume=True`` continues the run in ``out`` from its last completed epoch (or round): the metric files
     and checkpoints end up the same as those of an uninterrupted run.
@@ -605,7 +605,7 @@ def distill(
     logger = make_logger(cfg.tensorboard, cfg.name, run)
     t0 = time.perf_counter()
 
-    pre_loaded = dataset_samples(cfg) if cfg.dataset is not None else None  # fail fast on a wrong dataset
+    pre_loaded = dataset_samples(cfg, allow_partial) if cfg.dataset is not None else None  # fail fast on a wrong dataset
     digest = expert_source_digest()  # now: the experts are imported (first build below) from these sources
 
     # Held-out reference: the expert's closed-loop episodes, computed once (deterministic, so also on resume).

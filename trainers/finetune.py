@@ -84,7 +84,7 @@ from learngame.training import (
     total_loss,
     with_true_rho,
 )
-from learngame.training.fit import at_least
+from learngame.training.fit import at_least, check_finite
 
 PLAYERS = ("pursuer", "evader")
 OTHER = {"pursuer": "evader", "evader": "pursuer"}
@@ -391,7 +391,6 @@ def train_round(
 
         bar = tqdm(it_range, desc=f"round {r}: {who}", unit="it", file=sys.stderr)
         it_range = bar
-    skipped = 0
     for it in it_range:
         policy.net.train()
         batch = batch.reset_done(world(who, draw(cfg, cfg.episodes, gen, rho_gen)))  # experts cold-start t = 0 rows
@@ -402,13 +401,11 @@ def train_round(
         loss = total_loss(terms)
         opt.zero_grad(set_to_none=True)
         loss.backward()
+        check_finite(loss, params_trained, f"round {r} ({who}), iteration {it}")  # stops at NaN/inf, no step
         norm = torch.nn.utils.clip_grad_norm_(params_trained, cfg.grad_clip if cfg.grad_clip > 0 else math.inf)
-        if torch.isfinite(norm):
-            opt.step()
-        else:
-            skipped += 1
+        opt.step()
         row = {"round": r, "player": who, "iteration": it, "lr": opt.param_groups[0]["lr"], "loss": float(loss.detach()),
-               "grad_norm": float(norm), "skipped_steps": skipped, "running_at_start": running}
+               "grad_norm": float(norm), "running_at_start": running}
         row.update({k: float(v.detach()) for k, v in terms.items()})
         rows.append(row)
         sched.step()

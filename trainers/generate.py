@@ -68,6 +68,9 @@ from trainers.dataset_store import (  # noqa: F401  (CHUNK_PREFIX, DatasetLocked
     chunk_dir,
     chunk_indices,
     chunk_problem,
+    live_writer,
+    read_td,
+    remove_stub,
     write_chunk,
 )
 
@@ -331,16 +334,33 @@ def generate(
     _strategies(cfg, device)  # fail on a bad spec before anything is written
     if root.exists() and not root.is_dir():
         raise ValueError(f"out: {root} exists and is not a folder")
+    from learngame.runs import _first_missing
+
+    created = _first_missing(root)
+    fresh = created is not None or not any(root.iterdir())
     lock = acquire_writer(root, (k_shard, n_shard), cfg.n_chunks)  # one line naming the holder if taken
+    ok = False
     try:
         todo, repaired = _prepare(cfg, root, T, resume, (k_shard, n_shard))
         if max_chunks is not None:
             todo = todo[: max(0, int(max_chunks))]
         _run_chunks(cfg, root, todo, T, backend)
         _write_summary(root, cfg, repaired)
+        ok = True
     finally:
         lock.release()
+        if not ok and fresh:  # a first run that completed no chunk leaves no stub that would block a re-run
+            remove_stub(root, created)
     return root
+
+
+def refuse_if_being_written(out: str | Path) -> None:
+    """``DatasetLockedError`` naming the holder if a live ``generate`` writes the dataset at ``out``."""
+    h = live_writer(Path(out))
+    if h is not None:
+        raise DatasetLockedError(
+            f"--overwrite: {out} is being written by another generate (pid {h.get('pid', '?')} on {h.get('host', '?')},"
+            f" started {h.get('started', '?')}, shard {h.get('shard', '?')}); stop it first")
 
 
 def _prepare(cfg: GenerateConfig, root: Path, T: int, resume: bool, shard: tuple[int, int]) -> tuple[list[int], list[int]]:
@@ -494,6 +514,19 @@ def _check_dataset(root: Path) -> dict[str, Any]:
     return manifest
 
 
+def _summary_incomplete(root: Path) -> str | None:
+    """Why ``summary.json`` says the dataset is unfinished (``None``: it says complete, or there is none)."""
+    try:
+        summary = json.loads((root / "summary.json").read_text())
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError):
+        return "its summary.json is unreadable"
+    if isinstance(summary, dict) and summary.get("complete") is False:
+        return f"its summary.json says complete: false ({summary.get('chunks_done')}/{summary.get('n_chunks')} chunks)"
+    return None
+
+
 def _load(root: str | Path, part: str, require_complete: bool, device: str | torch.device | None,
           verify: bool = False) -> TensorDict:
     root = Path(root)
@@ -505,24 +538,33 @@ def _load(root: str | Path, part: str, require_complete: bool, device: str | tor
     chunks = completed_chunks(root)
     if not chunks:
         raise ValueError(f"{root}: dataset holds no completed chunk yet")
-    if require_complete and len(chunks) != manifest["n_chunks"]:
-        raise ValueError(f"{root}: dataset is incomplete ({len(chunks)}/{manifest['n_chunks']} chunks); run with --resume")
-    tds = [TensorDict.load_memmap(_chunk_dir(root, i) / part) for i in chunks]
-    out = torch.cat(tds, dim=0) if len(tds) > 1 else tds[0].clone()
+    if require_complete:
+        n = int(manifest["n_chunks"])
+        missing = [i for i in range(n) if i not in set(chunks)]
+        why = (f"chunk {missing[0]:06d} is missing ({len(chunks)}/{n} chunks)" if missing
+               else _summary_incomplete(root))
+        if why is not None:
+            raise ValueError(f"{root}: dataset is incomplete: {why}; finish it with generate --resume, or pass "
+                             "--allow-partial to use what is there")
+    tds = [read_td(_chunk_dir(root, i) / part) for i in chunks]  # read-only reads: a load never writes
+    out = torch.cat(tds, dim=0) if len(tds) > 1 else tds[0]
     return out.to(device) if device is not None else out
 
 
-def load_dataset(path: str | Path, require_complete: bool = False, device: str | torch.device | None = None,
+def load_dataset(path: str | Path, require_complete: bool = True, device: str | torch.device | None = None,
                  verify: bool = False) -> TensorDict:
     """All decision records of a generated dataset as one in-memory TensorDict ``[N_steps]`` (chunk order).
 
-    Only complete chunks are read; a damaged one (a file missing or of the wrong size; with ``verify``, any
-    file not matching its SHA-256) raises ``ValueError`` naming it instead of loading partial data.
+    A dataset with chunks missing (a deleted chunk folder, an unfinished ``--shard``, ``summary.json`` saying
+    ``complete: false``) raises ``ValueError`` unless ``require_complete=False`` (the CLI's
+    ``--allow-partial``). A damaged chunk (a file missing, unlisted or of the wrong size; with ``verify``, any
+    file not matching its SHA-256) raises ``ValueError`` naming it instead of loading partial data. Reading
+    never writes to the dataset (:func:`trainers.dataset_store.read_td`).
     """
     return _load(path, "steps", require_complete, device, verify)
 
 
-def load_episodes(path: str | Path, require_complete: bool = False, device: str | torch.device | None = None,
+def load_episodes(path: str | Path, require_complete: bool = True, device: str | torch.device | None = None,
                   verify: bool = False) -> TensorDict:
     """Per-episode records ``[episodes]``: ``episode, params, final`` (state), ``outcome, t_end, steps``."""
     return _load(path, "episodes", require_complete, device, verify)

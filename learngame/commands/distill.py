@@ -3,9 +3,12 @@
 With ``--evaluate NAME=CKPT ...`` it trains nothing and prints the paired closed-loop comparison of the
 given checkpoints against the config's expert on held-out scenarios (a markdown table, or JSON).
 
-Progress bars go to stderr by default on a terminal (``--no-progress`` turns them off). A run that fails
-(a wrong dataset, an interrupt) removes the run directory it created when no checkpoint was written yet;
-otherwise ``meta.json`` records ``status: failed: <error>`` next to the rounds that finished.
+Progress bars go to stderr by default on a terminal (``--no-progress`` turns them off). ``--out`` follows the
+one rule of :func:`learngame.runs.claim_output` (another run there needs ``--resume`` or ``--overwrite``). A run
+that fails before it wrote anything but its config (a wrong dataset) removes the folder it created; otherwise
+``meta.json`` records ``status: failed: <error>`` (or ``interrupted``) next to what finished, and ``--resume``
+continues an interrupted one. A dataset with missing chunks is refused unless ``--allow-partial``; a
+non-finite loss or gradient stops the training with one line and no checkpoint of that round.
 ``configs/distill/tiny.yaml`` runs the whole pipeline (BC, two DAgger rounds, evaluation) in about 15 s.
 """
 
@@ -14,7 +17,6 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
-import shutil
 import sys
 from pathlib import Path
 
@@ -23,9 +25,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", required=True, help="distillation YAML (see configs/distill/)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a config value, e.g. --set dagger.rounds=2 (repeatable)")
-    parser.add_argument("--out", default=None, help="run directory (default runs/<name>-<timestamp>)")
-    parser.add_argument("--resume", action="store_true",
-                        help="continue the killed run in --out from its last completed epoch (same config)")
+    from learngame.runs import add_output_arguments
+
+    add_output_arguments(parser, resumable=True)
+    parser.add_argument("--allow-partial", action="store_true",
+                        help="train on a generated dataset even if chunks are missing or it is marked incomplete")
     parser.add_argument("--evaluate", nargs="+", default=None, metavar="NAME=CKPT",
                         help="only evaluate these checkpoints (closed loop, paired with the expert)")
     parser.add_argument("--episodes", type=int, default=None, help="held-out scenarios for --evaluate")
@@ -50,41 +54,8 @@ def _fresh_run_path(name: str, root: str | Path = "runs") -> Path:
     return cand
 
 
-def _first_missing(path: Path) -> Path | None:
-    """The outermost folder of ``path`` that does not exist yet (``None`` if ``path`` exists)."""
-    missing = None
-    for p in (path, *path.parents):
-        if p.exists():
-            break
-        missing = p
-    return missing
-
-
-def _clean_up_failed(path: Path, top: Path, error: BaseException) -> None:
-    """After a failed distill: drop what it created (``path`` up to ``top``) if no checkpoint was written yet,
-    else mark the run as failed in its ``meta.json``."""
-    if not path.is_dir():
-        return
-    if not any(path.glob("checkpoints/*.pt")):
-        shutil.rmtree(path, ignore_errors=True)
-        for p in path.parents:  # empty parent folders this run created (e.g. runs/)
-            if not p.is_relative_to(top) or any(p.iterdir()):
-                break
-            p.rmdir()
-        return
-    meta = path / "meta.json"
-    try:
-        data = json.loads(meta.read_text())
-    except (OSError, ValueError):
-        return
-    data.update(status=f"failed: {type(error).__name__}: {error}",
-                end_time=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
-    meta.write_text(json.dumps(data, indent=2) + "\n")
-    print(f"learngame distill: run failed; finished rounds kept in {path}", file=sys.stderr)
-
-
 def run(args: argparse.Namespace) -> int:
-    from learngame.evaluate_distill import markdown_table
+    from learngame.runs import claim_from_args
     from learngame.scale import backend_from_args
     from trainers.distill import distill, evaluate_checkpoints, load_distill_config
 
@@ -95,25 +66,25 @@ def run(args: argparse.Namespace) -> int:
     elif sys.stderr.isatty():
         cfg.progress = True
     if args.evaluate:
+        from learngame.evaluate_distill import markdown_table
+
+        out = claim_from_args(args, "distill")  # before the games: refused now, not after minutes of work
         ckpts = named_paths(args.evaluate)
         results = evaluate_checkpoints(cfg, ckpts, episodes=args.episodes, seed=args.seed, progress=cfg.progress)
-        if args.out:
+        if out is not None:
             from learngame.runs import RunDir
 
-            run_dir = RunDir(f"{cfg.name}-eval", out=args.out, config=cfg, seed=cfg.seed, device=cfg.device)
+            run_dir = RunDir(f"{cfg.name}-eval", out=out, config=cfg, seed=cfg.seed, device=cfg.device)
             run_dir.write_json("evaluation.json", results)
-            run_dir.path("evaluation.md").write_text(markdown_table(results) + "\n")
+            run_dir.write_text("evaluation.md", markdown_table(results) + "\n")
             run_dir.finish(status="ok")
         print(json.dumps(results, indent=2) if args.json else markdown_table(results))
         return 0
-    out = Path(args.out) if args.out else _fresh_run_path(cfg.name)
-    top = None if args.resume else _first_missing(out)
-    try:
-        summary = distill(cfg, out=out, resume=args.resume, backend=backend)
-    except BaseException as e:
-        if top is not None:  # only folders this run created are removed (a resumable run is kept)
-            _clean_up_failed(out, top, e)
-        raise
+    from learngame.limits import check_distill
+
+    check_distill(cfg)
+    out = claim_from_args(args, "distill", resumable=True) or _fresh_run_path(cfg.name)
+    summary = distill(cfg, out=out, resume=args.resume, backend=backend, allow_partial=args.allow_partial)
     if args.json:
         print(json.dumps({"run_dir": summary["run_dir"], "checkpoints": summary["checkpoints"],
                           "rounds": summary["rounds"]}, indent=2, default=str))

@@ -28,9 +28,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--evaders", metavar="SPEC,...", help="replace the suite's evaders (comma-separated specs)")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
                    help="override a suite value, e.g. --set monte_carlo.K=4 (repeatable)")
-    p.add_argument("--out", metavar="DIR", help="run directory (default: runs/<suite name>-<timestamp>)")
+    from learngame.runs import add_output_arguments
+
+    add_output_arguments(p, default="runs/<suite name>-<timestamp>")
     p.add_argument("--workers", type=int, metavar="N", help="processes to spread the pairings over (default: the suite's)")
-    p.add_argument("--doc", metavar="FILE", help="also write the report as this markdown page (figures copied next to it)")
+    p.add_argument("--doc", metavar="FILE", help="also write the report into this markdown page, between its "
+                   "'<!-- BEGIN evaluate: report -->' / '<!-- END evaluate: report -->' lines (a new file is created; "
+                   "figures are copied to <folder>/figures/<page name>/)")
     p.add_argument("--json", action="store_true", help="print the per-pairing metrics as one JSON object on stdout")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="tqdm progress bar with ETA on stderr (default: on a terminal)")
@@ -60,7 +64,17 @@ def run(args: argparse.Namespace) -> int:
     if args.quick and args.config:
         raise ValueError("--quick: give either --quick or --config")
     suite = load_suite("quick" if args.quick else args.config, list(args.overrides))
-    out = args.out
+    from learngame.limits import check_evaluate
+    from learngame.runs import claim_from_args
+
+    check_evaluate(suite, _specs(args.pursuers), _specs(args.evaders))  # memory / time before any game
+    if args.doc:
+        from learngame.evaluation.report import doc_problem
+
+        why = doc_problem(args.doc)
+        if why is not None:
+            raise ValueError(f"--doc: {why}")
+    out = claim_from_args(args, "evaluate")  # another run in --out: refused now unless --overwrite
     if out is None:
         import datetime as _dt
 

@@ -18,7 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", required=True, help="fine-tuning YAML (see configs/finetune/)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a config value, e.g. --set iterations=200 (repeatable)")
-    parser.add_argument("--out", default=None, help="run directory (default runs/<name>-<timestamp>)")
+    from learngame.runs import add_output_arguments
+
+    add_output_arguments(parser)
     parser.add_argument("--evaluate", nargs="+", default=None, metavar="NAME=CKPT",
                         help="only evaluate these checkpoints (paired, against acceptance.opponent); the first is the baseline")
     parser.add_argument("--json", action="store_true", help="print JSON instead of text")
@@ -40,21 +42,24 @@ def run(args: argparse.Namespace) -> int:
     progress = args.progress if args.progress is not None else (cfg.progress and sys.stderr.isatty())
     if progress != cfg.progress:
         cfg = dataclasses.replace(cfg, progress=bool(progress))
+    from learngame.runs import claim_from_args
+
+    out = claim_from_args(args, "finetune")  # before any work: another run in --out needs --overwrite
     if args.evaluate:
         result = evaluate_checkpoints(cfg, named_paths(args.evaluate), progress=cfg.progress)
         text = evaluation_markdown(result)
-        if args.out:
+        if out is not None:
             from learngame.runs import RunDir
 
-            run_dir = RunDir(f"{cfg.name}-eval", out=args.out, config=cfg, seed=cfg.acceptance.seed, device=cfg.device)
+            run_dir = RunDir(f"{cfg.name}-eval", out=out, config=cfg, seed=cfg.acceptance.seed, device=cfg.device)
             run_dir.write_json("evaluation.json", result)
-            run_dir.path("evaluation.md").write_text(text + "\n")
+            run_dir.write_text("evaluation.md", text + "\n")
             if result["player"] == "pursuer" and len(result["by_Q"]) > 1:
                 plot_q_sweep(run_dir.path("q_sweep.png"), result)
             run_dir.finish(status="ok")
         print(json.dumps(result, indent=2, default=str) if args.json else text)
         return 0
-    summary = finetune(cfg, out=args.out)
+    summary = finetune(cfg, out=out)
     if args.json:
         print(json.dumps({"run_dir": summary["run_dir"], "checkpoints": summary["checkpoints"],
                           "evals": summary["evals"]}, indent=2, default=str))

@@ -14,8 +14,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE", required=True, help="GenerateConfig YAML, e.g. configs/generate.yaml")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
                    help="override a config value, e.g. --set episodes=256 --set game.evader.strategy=deceptive")
-    p.add_argument("--out", metavar="DIR", help="dataset folder (overrides the config's out)")
-    p.add_argument("--resume", action="store_true", help="continue the dataset already in the output folder")
+    from learngame.runs import add_output_arguments
+
+    add_output_arguments(p, resumable=True, what="dataset folder", default="the config's out")
     p.add_argument("--max-chunks", type=int, metavar="K", help="stop after writing K chunks in this call")
     p.add_argument("--shard", metavar="K/N", default="0/1",
                    help="write only the chunks i with i %% N == K; start N processes (the 2nd..Nth with --resume) to fill one dataset")
@@ -53,6 +54,17 @@ def run(args: argparse.Namespace) -> int:
         k, n = (int(x) for x in args.shard.split("/"))
     except ValueError:
         raise ValueError(f"--shard: expected K/N (e.g. 1/2), got {args.shard!r}") from None
+    from learngame.config import check_device
+    from learngame.limits import check_generate
+    from learngame.runs import claim_from_args
+
+    check_device(cfg.resolved_device, "device" if cfg.device is not None else "game.device")
+    check_generate(cfg)
+    if args.overwrite:
+        from trainers.generate import refuse_if_being_written
+
+        refuse_if_being_written(cfg.out)  # a live writer's dataset is never deleted under it
+    claim_from_args(args, "generate", resumable=True, dataset=True, out=cfg.out)
     root = generate(cfg, resume=args.resume, max_chunks=args.max_chunks, shard=(k, n), backend=backend)
     summary = json.loads((root / "summary.json").read_text())
     print(json.dumps({"out": str(root), **summary}))

@@ -20,7 +20,9 @@ import sys
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE", help="GameConfig YAML (default: the built-in defaults)")
     p.add_argument("--t", type=float, required=True, metavar="T", help="time since t_0 (the paper uses t = 10)")
-    p.add_argument("--out", metavar="DIR", help="run directory (default: runs/rcs-field-<timestamp>)")
+    from learngame.runs import add_output_arguments
+
+    add_output_arguments(p, default="runs/rcs-field-<timestamp>")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
                    help="override a config value, e.g. --set scenario.r_o=0.5 (repeatable)")
     p.add_argument("--compare", action="store_true",
@@ -52,6 +54,12 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--out: a run directory, not an image ({args.out!r}); the figure is <DIR>/rcs_field.png")
     cfg = load_game_config(args.config, args.overrides)
     models = parse_models(args.models)
+    from learngame.limits import check_grid
+    from learngame.runs import claim_from_args
+
+    n_panels = 2 if args.compare else len(models or [()])
+    check_grid(args.grid, n_panels)  # before any allocation: one line with the memory estimate
+    out = claim_from_args(args, "rcs-field")
 
     from learngame.plots import compare_models, plot_rcs_field, rcs_norm_field
     from learngame.runs import RunDir
@@ -63,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     for m in models:  # also validates t, grid and the models before a run directory exists
         f = rcs_norm_field(cfg.scenario, args.t, args.grid, args.half_width, m)
         maxima.append(float(f["norm"][~f["inside"]].max(initial=0.0)))
-    with RunDir("rcs-field", out=args.out, config=cfg, seed=cfg.seed, device="cpu") as rd:
+    with RunDir("rcs-field", out=out, config=cfg, seed=cfg.seed, device="cpu") as rd:
         path = plot_rcs_field(cfg.scenario, args.t, rd.path("rcs_field.png"), grid=args.grid,
                               half_width=args.half_width, models=models)
         field = {"t": args.t, "models": [list(m) for m in models], "max_norm": maxima, "grid": args.grid,

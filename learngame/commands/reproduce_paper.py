@@ -33,7 +33,9 @@ CASE_NAMES = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", default=None, help="run folder (default: runs/reproduce-paper-<timestamp>)")
+    from learngame.runs import add_output_arguments
+
+    add_output_arguments(parser, what="run folder", default="runs/reproduce-paper-<timestamp>")
     parser.add_argument("--cases", default=None, help=f"comma-separated subset of: {', '.join(CASE_NAMES)}")
     parser.add_argument(
         "--mode", choices=("discrete", "continuous"), default=None,
@@ -85,15 +87,48 @@ def _doc_block(rows: list[dict], overrides: list[str]) -> str:
     return f"{note}.\n\n{markdown_table(rows)}"
 
 
-def run(args: argparse.Namespace) -> int:
-    unknown = [c.strip() for c in (args.cases or "").split(",") if c.strip() and c.strip() not in CASE_NAMES]
-    if unknown:  # before torch and the experts are imported
-        from learngame.config import ConfigError
+def parse_cases(text: str | None) -> list[str] | None:
+    """``--cases`` as a list of case names (``None``: all eight); an empty list, an unknown name or a name given
+    twice is one ConfigError line (before torch and the experts are imported)."""
+    from learngame.config import ConfigError
 
-        raise ConfigError(f"--cases: unknown case {unknown[0]!r}; choose from {', '.join(CASE_NAMES)}")
-    from learngame.paper import markdown_table, parameter_table, run_cases, select_cases, update_doc
+    if text is None:
+        return None
+    names = [c.strip() for c in text.split(",")]
+    if not any(names):
+        raise ConfigError(f"--cases: no case named in {text!r}; leave --cases out for all eight, or name some of: "
+                          f"{', '.join(CASE_NAMES)}")
+    names = [n for n in names if n]
+    for n in names:
+        if n not in CASE_NAMES:
+            raise ConfigError(f"--cases: unknown case {n!r}; choose from {', '.join(CASE_NAMES)}")
+    dup = next((n for i, n in enumerate(names) if n in names[:i]), None)
+    if dup is not None:
+        raise ConfigError(f"--cases: {dup} is given twice (each case runs once and has one figure)")
+    return names
+
+
+def _doc_tags(args: argparse.Namespace) -> list[str]:
+    return ["variants"] if args.variants else [args.doc_tag, "parameters"]
+
+
+def run(args: argparse.Namespace) -> int:
+    names = parse_cases(args.cases)  # before torch and the experts are imported
+    if not args.from_run:
+        from learngame.runs import claim_from_args
+
+        out = claim_from_args(args, "reproduce-paper")  # refused now, not after minutes of simulation
+        what = "the investigation variants" if args.variants else (
+            f"{len(names)} case{'s' if len(names) != 1 else ''} ({', '.join(names)})" if names else "all eight cases")
+        print(f"reproduce-paper: {what} -> {out or 'runs/reproduce-paper-<timestamp>'}; loading torch and the "
+              "experts ...", file=sys.stderr, flush=True)  # a first line within a second, before the imports
+    from learngame.paper import doc_problem, markdown_table, parameter_table, run_cases, select_cases, update_doc_blocks
     from learngame.runs import RunDir
 
+    if args.doc:
+        why = doc_problem(args.doc, _doc_tags(args))
+        if why is not None:
+            raise ValueError(f"--doc: {why}")
     if args.from_run:
         path = Path(args.from_run) / "metrics.json"
         if not path.is_file():
@@ -102,13 +137,13 @@ def run(args: argparse.Namespace) -> int:
         overrides = rows[0]["overrides"] if rows else []
         print(markdown_table(rows))
         if args.doc:
-            update_doc(args.doc, _doc_block(rows, overrides), tag=args.doc_tag)
-            update_doc(args.doc, parameter_table(), tag="parameters")
+            update_doc_blocks(args.doc, {args.doc_tag: _doc_block(rows, overrides), "parameters": parameter_table()})
         return 0
     if args.variants:
-        return _run_variants(args)
-    cases = select_cases(args.cases)
-    with RunDir("reproduce-paper", out=args.out, device=args.device) as rd:
+        return _run_variants(args, out)
+    cases = select_cases(names)
+    _check_cases(cases, args)
+    with RunDir("reproduce-paper", out=out, device=args.device) as rd:
         rd.meta["source_md5"] = _source_hashes()
         rd.write_json("request.json", {"cases": [c.name for c in cases], "mode": args.mode, "overrides": args.overrides})
         results = run_cases(
@@ -118,18 +153,37 @@ def run(args: argparse.Namespace) -> int:
         rows = [r.row() for r in results]
         print(markdown_table(rows))
         if args.doc:
-            update_doc(args.doc, _doc_block(rows, args.overrides), tag=args.doc_tag)
-            update_doc(args.doc, parameter_table(), tag="parameters")
+            update_doc_blocks(args.doc, {args.doc_tag: _doc_block(rows, args.overrides), "parameters": parameter_table()})
         print(f"wrote {rd.root}", file=sys.stderr)
     return 0
 
 
-def _run_variants(args: argparse.Namespace) -> int:
+def _check_cases(cases: list, args: argparse.Namespace) -> None:
+    """Every case's config with the overrides, its devices and its work bound, before the first case runs."""
+    from learngame.config import check_device
+    from learngame.limits import check_simulate
+    from learngame.paper import load_case_config
+    from learngame.strategies.registry import NUMBA_EXPERTS
+
+    check_device(args.device, "--device")
+    experts = False
+    for c in cases:
+        cfg = load_case_config(c, args.overrides, args.mode)
+        check_device(cfg.device, "device")
+        check_simulate(cfg, 1)
+        experts |= cfg.pursuer.strategy in NUMBA_EXPERTS or cfg.evader.strategy in NUMBA_EXPERTS
+    if experts and str(args.device or "cpu").startswith("cpu"):
+        from learngame.experts.warmup import ensure_compiled
+
+        ensure_compiled()  # the experts' numba solvers: compiled with progress lines the first time per install
+
+
+def _run_variants(args: argparse.Namespace, out: Path | None) -> int:
     from learngame.paper import run_variant, select_variants, update_doc, variant_table
     from learngame.runs import RunDir
 
     variants = select_variants(args.variants)
-    with RunDir("reproduce-paper-variants", out=args.out, device=args.device) as rd:
+    with RunDir("reproduce-paper-variants", out=out, device=args.device) as rd:
         rd.meta["source_md5"] = _source_hashes()
         pairs, rows = [], []
         for v in variants:
@@ -143,7 +197,7 @@ def _run_variants(args: argparse.Namespace) -> int:
             rd.write_metrics(rows)
             print(f"{v.label}: {v.case} -> {res.outcome} at t = {res.t_end:.2f} s", file=sys.stderr)
         table = variant_table(pairs)
-        rd.path("variants.md").write_text(table)
+        rd.write_text("variants.md", table)
         print(table)
         if args.doc:
             mode = pairs[0][1].mode if pairs else "discrete"

@@ -31,7 +31,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--evader", metavar="SPEC", help="evader strategy: flee, rhc, deceptive, checkpoint:PATH ...")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
                    help="override a config value, e.g. --set scenario.Q=1 (repeatable)")
-    p.add_argument("--out", metavar="DIR", help="run directory (default: runs/simulate-<timestamp>)")
+    from learngame.runs import add_output_arguments
+
+    add_output_arguments(p, default="runs/<--name>-<timestamp>")
     p.add_argument("--name", default="simulate", help="run name for the default run directory")
     p.add_argument("--json", action="store_true", help="print the outcome as one JSON object on stdout")
     p.add_argument("--episodes", type=int, default=1, metavar="N", help="number of episodes played as one batch")
@@ -131,19 +133,22 @@ def run(args: argparse.Namespace) -> int:
                 raise ConfigError(f"{name}.settings: expected a mapping, got {quote(given)}")
             player.strategy, player.settings = spec, dict(given or {})
 
+    from learngame.limits import check_simulate
+    from learngame.runs import claim_from_args
+
+    check_simulate(cfg, args.episodes)  # memory and time before any work (one line naming the key)
+    out = claim_from_args(args, "simulate")  # another run in --out: refused now unless --overwrite
+
     import torch
 
+    from learngame.config import check_device
     from learngame.plots import game_label
     from learngame.runs import RunDir, save_trajectory, seed_everything
     from learngame.scenario import dtype_of, sample_params, scenario_params
     from learngame.simulate import simulate, summarize
     from learngame.strategies.registry import make_strategy
 
-    try:
-        device = torch.device(cfg.device)
-        torch.empty(0, device=device)
-    except (RuntimeError, AssertionError) as e:
-        raise ValueError(f"device: cannot use {cfg.device!r} ({str(e).splitlines()[0]})") from None
+    device = torch.device(check_device(cfg.device, "device"))
     dtype = dtype_of(cfg.dtype)
 
     pursuer = make_strategy("pursuer", cfg.pursuer.strategy, cfg.pursuer.settings, cfg.scenario, cfg.device)
@@ -161,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
     traj = simulate(params, pursuer, evader, mode=cfg.scenario.event_mode, record_lookahead=True, progress=progress)
     rows = summarize(traj)
 
-    run_dir = RunDir(args.name, out=args.out, config=cfg, seed=cfg.seed, device=str(device))
+    run_dir = RunDir(args.name, out=out, config=cfg, seed=cfg.seed, device=str(device))
     save_trajectory(run_dir.path("trajectory.pt"), traj, params)
     summary = aggregate(rows)
     k = args.figure_episode

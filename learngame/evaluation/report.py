@@ -12,8 +12,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import torch
-
 from learngame.evaluation import figures as F
 from learngame.evaluation.metrics import OUTCOME_NAMES
 
@@ -246,6 +244,18 @@ def _machine() -> str:
     return f"{platform.machine()} {os.cpu_count()} logical cores, {platform.system()}"
 
 
+DOC_MARKERS = ("<!-- BEGIN evaluate: report -->", "<!-- END evaluate: report -->")
+"""``--doc`` writes only between these lines of an existing page (a new page gets just the marked block)."""
+FIGURE_SUFFIXES = (".png", ".gif", ".svg", ".pdf")
+
+
+def doc_problem(doc: str | Path) -> str | None:
+    """Why ``--doc doc`` would be refused (an existing page without the markers), checked before any game."""
+    from learngame.fsutil import marked_block_problem
+
+    return marked_block_problem(doc, *DOC_MARKERS)
+
+
 def write_run(result, out: str | Path, doc: str | Path | None = None, argv: list[str] | None = None) -> Path:
     """Write the run directory of ``result`` to ``out``; with ``doc`` also the report as that markdown page
     (figures copied to ``<doc folder>/figures/<doc stem>/``). Returns the run folder."""
@@ -275,11 +285,11 @@ def write_run(result, out: str | Path, doc: str | Path | None = None, argv: list
         if rows:
             run.write_metrics(rows, name)
     run.write_metrics(result.episode_rows(), "episodes")
-    tmp = run.path(".episodes.pt.tmp")
-    torch.save({"episodes": {k: v.cpu() for k, v in result.episodes.items()},
-                "params": {k: v.cpu() for k, v in result.scenarios.params.items()},
-                "scenario": result.scenarios.scenario, "draw": result.scenarios.draw}, tmp)
-    os.replace(tmp, run.path("episodes.pt"))
+    from learngame.fsutil import torch_save_atomic
+
+    torch_save_atomic({"episodes": {k: v.cpu() for k, v in result.episodes.items()},  # a full disk names the file
+                       "params": {k: v.cpu() for k, v in result.scenarios.params.items()},
+                       "scenario": result.scenarios.scenario, "draw": result.scenarios.draw}, run.path("episodes.pt"))
     figs: dict[str, Any] = {}
     if cfg.figures:
         figs["crossplay"] = F.crossplay_heatmap(result, run.path("figures/crossplay.png"))
@@ -299,17 +309,23 @@ def write_run(result, out: str | Path, doc: str | Path | None = None, argv: list
         "learngame.evaluate(...)")
     if result.t0 is not None:
         result.wall_s = time.perf_counter() - result.t0
-    run.path("report.md").write_text(markdown(result, rel, command, fig_prefix="figures/"))
+    run.write_text("report.md", markdown(result, rel, command, fig_prefix="figures/"))
     if doc is not None:
+        from learngame.fsutil import write_marked_block
+
         doc = Path(doc)
+        why = doc_problem(doc)
+        if why is not None:
+            raise ValueError(f"--doc: {why}")
         fig_dir = doc.parent / "figures" / doc.stem
-        if fig_dir.exists():
-            shutil.rmtree(fig_dir)
+        for old in (fig_dir.rglob("*") if fig_dir.is_dir() else ()):  # only figures of an earlier report go
+            if old.is_file() and old.suffix in FIGURE_SUFFIXES:
+                old.unlink()
         if (run.root / "figures").is_dir():
-            shutil.copytree(run.root / "figures", fig_dir)
+            shutil.copytree(run.root / "figures", fig_dir, dirs_exist_ok=True)
         prefix = os.path.relpath(fig_dir, doc.parent).replace(os.sep, "/") + "/"
-        doc.parent.mkdir(parents=True, exist_ok=True)
-        doc.write_text(markdown(result, rel, command, fig_prefix=prefix) + "\n" + STATISTICS_SECTION + "\n" + USAGE_SECTION)
+        write_marked_block(doc, *DOC_MARKERS, markdown(result, rel, command, fig_prefix=prefix) + "\n"
+                           + STATISTICS_SECTION + "\n" + USAGE_SECTION)
     run.finish(wall_s=result.wall_s, pairings=len(result.pairings), episodes_per_pairing=result.scenarios.E)
     return run.root
 

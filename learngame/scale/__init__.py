@@ -20,6 +20,8 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 BACKENDS = ("local", "ray")
+PROBE_TIMEOUT_S = 3.0
+"""How long ``--ray-address HOST:PORT`` may take to accept a TCP connection before it is refused."""
 RAY_MISSING = 'backend ray: Ray is not installed in this environment; install it with pip install -e ".[ray]"'
 
 
@@ -114,7 +116,30 @@ def backend_from_args(args: argparse.Namespace) -> Backend:
     b.validate()
     if not b.is_local:
         require_ray()
+        if b.address is not None:
+            probe_address(b.address)
     return b
+
+
+def probe_address(address: str, timeout: float = PROBE_TIMEOUT_S) -> None:
+    """One-line :class:`ConfigError` unless ``HOST:PORT`` (or ``ray://HOST:PORT``) accepts a TCP connection
+    within ``timeout`` s (Ray itself retries an unreachable address for minutes). ``auto`` is left to Ray,
+    which answers at once when no cluster runs here."""
+    import socket
+
+    if address == "auto":
+        return
+    hostport = address.split("://", 1)[-1].rstrip("/")
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        raise ConfigError(f"--ray-address: expected auto, HOST:PORT or ray://HOST:PORT, got {address!r}")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+            pass
+    except OSError as e:
+        why = "timed out" if isinstance(e, TimeoutError) else (e.strerror or type(e).__name__)
+        raise ConfigError(f"--ray-address {address}: nothing answers at {host}:{port} within {timeout:.0f} s ({why});"
+                          " start the cluster with `ray start --head` or leave --ray-address out for a local Ray") from None
 
 
 def require_ray() -> Any:

@@ -11,12 +11,14 @@ import importlib
 from collections.abc import Callable
 from typing import Any
 
-from learngame.config import ConfigError, ScenarioConfig, from_dict, quote
+from learngame.config import ConfigError, ScenarioConfig, check_device, from_dict, quote
 from learngame.strategies.base import Flee, PurePursuit, Strategy
 
 Factory = Callable[[str, dict[str, Any], ScenarioConfig], Strategy]
 
 _REGISTRY: dict[tuple[str, str], Factory | str] = {}
+NUMBA_EXPERTS = ("rhc", "deceptive")
+"""Specs served by the numba-compiled CPU solvers (compiled once per install, :mod:`learngame.experts.warmup`)."""
 
 
 def register(player: str, name: str, factory: Factory | str) -> None:
@@ -63,6 +65,8 @@ def make_strategy(
             raise ConfigError(f"{player}.strategy: checkpoint holds a {strat.player} policy, not a {player} one")
     else:
         entry = _REGISTRY.get((player, spec))
+        if entry is not None and "device" in settings:  # the game's device rule, before the strategy exists
+            check_device(settings["device"], f"{player}.settings.device")
         if entry is None:
             raise ConfigError(
                 f"{player}.strategy: unknown strategy {quote(spec)} for the {player}; choose from {strategy_names(player)}"
@@ -71,6 +75,10 @@ def make_strategy(
             mod, fn = entry.split(":")
             entry = getattr(importlib.import_module(mod), fn)
         strat = entry(player, settings, scenario)
+        if spec in NUMBA_EXPERTS and settings.get("backend", "auto") != "torch" and str(device).startswith("cpu"):
+            from learngame.experts.warmup import ensure_compiled
+
+            ensure_compiled()  # first numba expert of this process: compile (with progress) or load the cache
         if getattr(strat, "player", player) != player:
             raise ConfigError(f"{player}.strategy: {quote(spec)} is a {strat.player} strategy")
     strat.spec = spec  # named in errors about its actions (learngame.game.referee.check_strategy_action)

@@ -17,9 +17,7 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -45,27 +43,14 @@ def expert_source_digest() -> str:
 
 
 def atomic_save(obj: Any, path: str | Path) -> Path:
-    """``torch.save`` to a temporary file in the same folder, fsync, then rename over ``path``.
+    """``torch.save`` to ``path`` atomically and durably (:func:`learngame.fsutil.torch_save_atomic`).
 
-    A reader (or a resumed run) sees the previous complete file or the new one, never a partial one;
-    the temporary file is removed if the write fails.
+    A reader (or a resumed run) sees the previous complete file or the new one, never a partial one; a failed
+    write (a full disk) is an ``OSError`` naming the file and leaves no temporary file behind.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(obj, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
+    from learngame.fsutil import torch_save_atomic
+
+    return torch_save_atomic(obj, path)
 
 
 def _first_difference(a: Any, b: Any, prefix: str = "") -> str | None:
@@ -101,7 +86,7 @@ class TrainingRun:
             if diff is not None:
                 raise ConfigError(f"--resume: {diff}: the config differs from the one {root_dir} was started with")
             previous_meta = json.loads((root_dir / "meta.json").read_text())
-        self.dir = RunDir(name, out=out, root=root, config=config, seed=seed, device=device)
+        self.dir = RunDir(name, out=out, root=root, config=config, seed=seed, device=device, resume=resume)
         if previous_meta is not None:
             restart = {
                 "time": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -110,6 +95,7 @@ class TrainingRun:
             meta = dict(previous_meta)
             meta["resumed"] = list(previous_meta.get("resumed") or []) + [restart]
             meta["end_time"] = None
+            meta["status"] = "running"
             self.dir.meta = meta
             self.dir._write_meta()
             self.resumed = self.has_state()

@@ -5,6 +5,10 @@ on a validation split, best weights kept). Its whole state after an epoch (weigh
 early-stopping counters, the generator) can be handed to a callback and given back to resume the loop
 exactly where it stopped: ``fit(..., resume=state)`` continues as if it had never been interrupted.
 :class:`EarlyStopping` is also the model selection of fine-tuning.
+
+Both training loops (this one and fine-tuning's) stop at the first non-finite loss or gradient with
+:class:`NonFiniteError` (:func:`check_finite`), before the optimiser step: no NaN reaches the weights, and the
+trainer writes no checkpoint of that round.
 """
 
 from __future__ import annotations
@@ -22,6 +26,23 @@ from torch import nn
 from learngame.config import ConfigError
 
 SCHEDULES = ("constant", "cosine", "step")
+
+
+class NonFiniteError(ValueError):
+    """A loss or gradient became NaN/inf; the message says where (round, epoch/iteration, batch) and which."""
+
+
+def check_finite(loss: torch.Tensor, params, where: str, hint: str | Callable[[], str] = "") -> torch.Tensor:
+    """The gradient norm of ``params`` after ``loss.backward()``; :class:`NonFiniteError` if it or ``loss`` is
+    NaN/inf. One host sync for both (the loop reads the loss anyway); ``hint`` (or its call) ends the message."""
+    grads = [p.grad for p in params if p.grad is not None]
+    norm = torch.nn.utils.get_total_norm(grads) if grads else torch.zeros((), device=loss.device)
+    lv, nv = (float(x) for x in torch.stack([loss.detach().float().reshape(()), norm.float().reshape(())]).cpu())
+    if not math.isfinite(lv) or not math.isfinite(nv):
+        what = f"the loss is {lv}" if not math.isfinite(lv) else f"the gradient norm is {nv} (loss {lv:.4g})"
+        raise NonFiniteError(f"{where}: {what}; training stopped before the update, no checkpoint of this round"
+                             f" was written{hint() if callable(hint) else hint}")
+    return norm
 
 
 def at_least(value: int, low: int, key: str) -> None:
@@ -118,6 +139,13 @@ def evaluate_split(loss_module, data: TensorDict, batch: int = 65536) -> dict[st
     return {"loss": loss / n, "heading_err_deg": float(torch.cat(err).mean())}
 
 
+def _data_hint(d: TensorDict) -> str:
+    """What in a minibatch is non-finite (for :class:`NonFiniteError`'s message)."""
+    bad = [f"{int((~torch.isfinite(d[k])).any(-1).sum())} of {d.batch_size[0]} {k} rows"
+           for k in ("target", "obs") if k in d.keys() and not bool(torch.isfinite(d[k]).all())]
+    return f" ({', '.join(bad)} in this batch are not finite: check the dataset)" if bad else ""
+
+
 def fit(
     loss_module,
     train: TensorDict,
@@ -177,11 +205,13 @@ def fit(
         net.train()
         perm = torch.randperm(n, generator=generator).to(train.device)
         total = 0.0
-        for s in range(0, n, batch_size):
+        for b, s in enumerate(range(0, n, batch_size)):
             d = train[perm[s : s + batch_size]]
             loss = loss_module(d)["loss_heading"]
             opt.zero_grad(set_to_none=True)
             loss.backward()
+            check_finite(loss, net.parameters(), f"round {round_idx}, epoch {epoch}, batch {b + 1}",
+                         lambda d=d: _data_hint(d))
             opt.step()
             total += float(loss.detach()) * d.batch_size[0]
         row = record(epoch, total / max(n, 1))
