@@ -167,7 +167,7 @@ def interrupted_line(args: argparse.Namespace, done: list) -> str:
     """The Ctrl-C line: what was kept and how to go on."""
     resumable = args.command in RESUMABLE and not getattr(args, "evaluate", None)
     kept = [str(p) for p, what in done if what != "removed"]
-    if resumable:
+    if resumable and (kept or not done):  # generate keeps no run directory: its --resume starts or continues
         return "interrupted; --resume continues" + (f" ({kept[0]})" if kept else "")
     if kept:
         return f"interrupted; the partial run in {kept[0]} is marked interrupted (rerun with --overwrite)"

@@ -223,6 +223,11 @@ def is_torch_write_failure(e: BaseException) -> bool:
                                             or "unexpected pos" in text)
 
 
+def doc_markers(tool: str, tag: str) -> tuple[str, str]:
+    """The HTML comment lines delimiting ``tool``'s generated block ``tag`` in a markdown file."""
+    return f"<!-- BEGIN {tool}: {tag} -->", f"<!-- END {tool}: {tag} -->"
+
+
 def marked_block_problem(path: str | os.PathLike, begin: str, end: str) -> str | None:
     """Why the generated block between ``begin`` / ``end`` cannot be written into ``path`` (``None``: it can).
 

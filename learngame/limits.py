@@ -7,7 +7,9 @@ time its expert decisions take, and refuses (:class:`ConfigError`, exit 2) when
 
 - the memory estimate exceeds :data:`MEMORY_FRACTION` of the memory available now (``/proc/meminfo``), or
 - the time estimate exceeds the limit of ``learngame --max-hours H`` (default :data:`DEFAULT_MAX_HOURS`;
-  ``LEARNGAME_MAX_HOURS`` in the environment).
+  ``LEARNGAME_MAX_HOURS`` in the environment), or
+- one expert decision would take longer than :data:`MAX_DECISION_S` (a horizon ``N`` in the hundreds: the run
+  would show no progress for minutes; ``LEARNGAME_MAX_DECISION_S`` raises it).
 
 The estimates are upper bounds built from costs measured on the development machine (constants below, with
 where they come from); every game is assumed to run to ``t_max``. They are meant to catch orders of magnitude,
@@ -26,6 +28,8 @@ MEMORY_FRACTION = 0.8
 """Share of the currently available memory a run may plan to use."""
 DEFAULT_MAX_HOURS = 24.0
 """Longest estimated run accepted without ``--max-hours``."""
+MAX_DECISION_S = 30.0
+"""Longest estimated single expert decision accepted."""
 
 # ---- measured costs (CPU, one thread, 2-core development machine; see the README's "Guarantees") ----------
 TRAJ_BYTES_PER_STEP = 1500
@@ -39,10 +43,12 @@ DATASET_BYTES_PER_DECISION = 2600
 """generate / distill: bytes per recorded decision (both players' info sets, features, outputs, look-ahead)."""
 GRID_BYTES_PER_POINT = 400
 """rcs-field: peak bytes per grid point per panel (positions, sensitivities, relevance, norms in float64)."""
-RHC_DECISION_S = 2.0e-3
-"""One RHC expert decision (Gauss-Seidel game, one row) at the default horizon N = 10."""
-RHC_N_EXPONENT = 2.5
-"""Growth of a decision's cost with the horizon N (measured between N = 10 and N = 80)."""
+RHC_DECISION_S = 5.0e-3
+"""One RHC expert decision (Gauss-Seidel game, one row) at the default horizon N = 10: a closed-loop step of
+Fig. DOC_colli (two RHC players) took 10.5 ms at load 6."""
+RHC_N_EXPONENT = 2.2
+"""Growth of a decision's cost with the horizon N: the same step took 17 ms, 169 ms, 565 ms and 2.42 s at
+N = 20, 40, 80, 160 (2.0-2.4 between the points), so N = 160 is over-estimated about 2x."""
 CHEAP_DECISION_S = 2.0e-5
 """A baseline or learned decision per row (pure pursuit, flee, an MLP policy)."""
 
@@ -124,12 +130,26 @@ def steps_of(scenario: Any) -> int:
     return max(1, math.ceil(scenario.t_max / scenario.dt - 1e-6))
 
 
+def max_decision_seconds() -> float:
+    raw = os.environ.get("LEARNGAME_MAX_DECISION_S")
+    try:
+        return float(raw) if raw else MAX_DECISION_S
+    except ValueError:
+        raise ConfigError(f"LEARNGAME_MAX_DECISION_S: expected seconds, got {raw!r}") from None
+
+
 def check_players_time(games: float, steps: int, players: list[tuple[str, str, dict]], count_key: str,
                        what: str) -> None:
     """Time of ``games`` games of ``steps`` steps with these ``(key prefix, spec, settings)`` players; the key named
-    is the horizon of the costliest expert when it is above the default, else ``count_key``."""
+    is the horizon of the costliest expert when it is above the default, else ``count_key``. A single decision
+    longer than :data:`MAX_DECISION_S` is refused too."""
     per = [(decision_seconds(spec, st), f"{k}.settings.N" if _horizon(st) != 10 else count_key)
            for k, spec, st in players]
+    for (sec, key), (_, spec, st) in zip(per, players):
+        if sec > max_decision_seconds():
+            raise ConfigError(f"{key}: a horizon of {_horizon(st)} makes one {spec} decision take about "
+                              f"{fmt_seconds(sec)} (estimate; {fmt_seconds(RHC_DECISION_S)} at the paper's N = 10), "
+                              f"more than the {max_decision_seconds():g} s accepted; lower {key}")
     total = games * steps * sum(s for s, _ in per)
     key = max(per, key=lambda x: x[0])[1] if per else count_key
     require_time(key, total, what)
@@ -164,32 +184,15 @@ def check_network(hidden: Any, in_dim: int, batch_size: int, key: str = "policy.
 
 
 def check_generate(cfg: Any) -> None:
-    """``generate``: one chunk in memory, the dataset on disk, the experts' time."""
+    """``generate``: one chunk in memory and the experts' time (a full disk is caught when it happens: the
+    complete chunks stay intact and ``--resume`` finishes)."""
     game = cfg.game
     T = steps_of(game.scenario)
     require_memory("batch_size", cfg.batch_size * T * DATASET_BYTES_PER_DECISION * 2,
                    f"a chunk of {cfg.batch_size} episodes x {T} steps")
-    _check_disk(cfg.out, "episodes", cfg.episodes * T * DATASET_BYTES_PER_DECISION,
-                f"{cfg.episodes} episodes x {T} steps of expert data")
     check_players_time(cfg.episodes, T, [("game.pursuer", game.pursuer.strategy, game.pursuer.settings),
                                          ("game.evader", game.evader.strategy, game.evader.settings)], "episodes",
                        f"{cfg.episodes} expert episodes x {T} steps")
-
-
-def _check_disk(out: Any, key: str, need: float, what: str) -> None:
-    import shutil
-    from pathlib import Path
-
-    p = Path(out).resolve()
-    while not p.exists() and p != p.parent:
-        p = p.parent
-    try:
-        free = shutil.disk_usage(p).free
-    except OSError:
-        return
-    if need > free:
-        raise ConfigError(f"{key}: {what} need about {fmt_bytes(need)} on disk, {p} has {fmt_bytes(free)} free; "
-                          f"lower {key} or choose another --out")
 
 
 def check_distill(cfg: Any) -> None:

@@ -539,7 +539,9 @@ def parameter_table(cases: Sequence[PaperCase] = CASES) -> str:
 
 def doc_markers(tag: str = "main") -> tuple[str, str]:
     """HTML comments delimiting the generated block ``tag`` in a markdown file."""
-    return f"<!-- BEGIN reproduce-paper: {tag} -->", f"<!-- END reproduce-paper: {tag} -->"
+    from learngame.fsutil import doc_markers as markers
+
+    return markers("reproduce-paper", tag)
 
 
 def update_doc(path: str | Path, block: str, tag: str = "main") -> Path:

@@ -387,7 +387,7 @@ def inspect_folder(path: str | Path) -> tuple[str | None, str]:
     if manifest.is_file():
         try:
             if json.loads(manifest.read_text()).get("format") == DATASET_FORMAT:
-                return "dataset", "an expert dataset (manifest.json)"
+                return "dataset", "a dataset of `generate` (manifest.json)"
         except (OSError, ValueError, AttributeError):
             pass
     meta = path / "meta.json"

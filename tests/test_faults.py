@@ -236,7 +236,7 @@ def test_kill_9_at_any_moment_then_resume_gives_the_same_bytes(children, referen
         assert proc.returncode == -signal.SIGKILL
         # chunk 0 survived intact; chunk 1 was in flight; the data written so far loads
         assert gen.completed_chunks(out) == [0] and gen.chunk_problems(out, deep=True) == {}
-        assert gen.load_dataset(out, verify=True).batch_size[0] > 0
+        assert gen.load_dataset(out, require_complete=False, verify=True).batch_size[0] > 0
         if mode == "kill-mid-write":
             assert (out / "chunks" / ".tmp_chunk_000001").is_dir()
         # the dead writer's lock is no obstacle; --resume finishes it byte for byte
@@ -535,7 +535,7 @@ def test_simulate_on_a_full_disk_is_one_line_naming_the_file(tmp_path, monkeypat
     assert cli_main(["simulate", "--no-figures", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert err == f"learngame simulate: error: {out / 'trajectory.pt'}: No space left on device"
-    assert not any(p.name.endswith(".tmp") for p in out.iterdir())
+    assert not out.exists()  # it had written nothing but its config: removed, no temp file left
 
 
 def test_torch_write_failures_become_one_line(capsys, monkeypatch):

@@ -241,7 +241,9 @@ def test_markdown_table_row():
     table = markdown_table([res])
     lines = table.strip().splitlines()
     assert len(lines) == 3 and lines[0].count("|") == lines[2].count("|") == 13
-    assert "| DOC_colli | P_o vs E_o | pursuer_collision | pursuer_collision | yes | 1.60 |" in lines[2]
+    # the games as played (the overrides replaced both experts), and the paper's
+    assert "| DOC_colli | pure pursuit vs flee (paper: P_o vs E_o) | pursuer_collision | pursuer_collision | yes | 1.60 |" \
+        in lines[2]
 
 
 def _experts_available() -> bool:

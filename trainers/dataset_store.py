@@ -148,7 +148,7 @@ def remove_stub(root: Path, created: Path | None) -> bool:
     folder the run created (removed too). Returns whether anything was removed; never raises."""
     try:
         with _start_lock(root):
-            if live_writer(root) is not None or any(chunk_indices(root)):
+            if live_writer(root) is not None or chunk_indices(root):
                 return False
             for p in root.iterdir():
                 if p.name == START_LOCK:

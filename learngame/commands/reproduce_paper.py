@@ -114,6 +114,13 @@ def _doc_tags(args: argparse.Namespace) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     names = parse_cases(args.cases)  # before torch and the experts are imported
+    if args.doc:
+        from learngame.fsutil import doc_markers, marked_block_problem
+
+        for tag in _doc_tags(args):
+            why = marked_block_problem(args.doc, *doc_markers("reproduce-paper", tag))
+            if why is not None:
+                raise ValueError(f"--doc: {why}")
     if not args.from_run:
         from learngame.runs import claim_from_args
 
@@ -122,13 +129,9 @@ def run(args: argparse.Namespace) -> int:
             f"{len(names)} case{'s' if len(names) != 1 else ''} ({', '.join(names)})" if names else "all eight cases")
         print(f"reproduce-paper: {what} -> {out or 'runs/reproduce-paper-<timestamp>'}; loading torch and the "
               "experts ...", file=sys.stderr, flush=True)  # a first line within a second, before the imports
-    from learngame.paper import doc_problem, markdown_table, parameter_table, run_cases, select_cases, update_doc_blocks
+    from learngame.paper import markdown_table, parameter_table, run_cases, select_cases, update_doc_blocks
     from learngame.runs import RunDir
 
-    if args.doc:
-        why = doc_problem(args.doc, _doc_tags(args))
-        if why is not None:
-            raise ValueError(f"--doc: {why}")
     if args.from_run:
         path = Path(args.from_run) / "metrics.json"
         if not path.is_file():

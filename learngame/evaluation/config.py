@@ -91,6 +91,14 @@ class EntryConfig:
                 raise ConfigError(f"{key}.strategy: 'informed:' is a pursuer oracle (the evader knows rho already)")
         if self.informed and self.base_strategy.startswith(INFORMED):
             raise ConfigError(f"{key}.strategy: 'informed:' given twice")
+        from learngame.strategies.registry import reads_belief
+
+        if not reads_belief(player, self.base_strategy):
+            what = [w for w, on in (("'informed:'", self.informed), ("Q", self.Q is not None),
+                                    ("uncertainty", self.uncertainty is not None)) if on]
+            if what:
+                raise ConfigError(f"{key}: {self.base_strategy} ignores the risk weight, the uncertainty model and "
+                                  f"rho_bar, so {' and '.join(what)} would change nothing; drop it")
         if self.uncertainty is not None:
             unc = list(self.uncertainty)
             if not unc or len(set(unc)) != len(unc) or not (set(unc) <= set(CARTESIAN) or set(unc) <= set(POLAR)):
@@ -330,11 +338,15 @@ def parse_entry(text: str, player: str) -> EntryConfig:
         name, head = head.split("=", 1)
         name = name.strip() or None
     entry = EntryConfig(name=name, strategy=head.strip())
+    seen: set[str] = set()
     for opt in opts:
         if "=" not in opt:
             raise ConfigError(f"--{player}s: option {opt!r} of {text!r} must look like key=value")
         k, raw = opt.split("=", 1)
         k = k.strip()
+        if k in seen:
+            raise ConfigError(f"--{player}s: {k!r} is given twice in {text!r}")
+        seen.add(k)
         try:
             val = yaml.safe_load(raw)
         except yaml.YAMLError:

@@ -133,6 +133,16 @@ def _q_sort(entry) -> float:
     return float(q) if not isinstance(q, list) else float(np.trace(np.asarray(q)))
 
 
+def _point_label(ax, text: str, x: float, y: float, color: str) -> None:
+    """A small label next to a point, on the side toward the inside of the panel (call it after the axis
+    limits are set), so that it is never cut at the panel's or the figure's edge or drawn over the next panel."""
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    right, top = (x - x0) > 0.6 * (x1 - x0), (y - y0) > 0.85 * (y1 - y0)
+    ax.annotate(text, (x, y), textcoords="offset points", xytext=(-4 if right else 4, -4 if top else 4),
+                ha="right" if right else "left", va="top" if top else "bottom", fontsize=7, color=color,
+                annotation_clip=False)
+
+
 def tradeoff(result, path: str | Path) -> Path | None:
     """Capture vs pursuer-collision rate as Q varies (one panel per evader, one line per family)."""
     fams = tradeoff_families(result)
@@ -148,6 +158,7 @@ def tradeoff(result, path: str | Path) -> Path | None:
     fig = _new_figure(4.2 * len(evaders), 4.0)
     axes = fig.subplots(1, len(evaders), squeeze=False)[0]
     for ax, e in zip(axes, evaders):
+        marks = []  # point labels, placed once the limits are known
         for n, labels in enumerate(fams.values()):
             pts = [(lb, result.metric(lb, e)) for lb in labels if result.index(lb, e) is not None]
             # the family's name: its first entry's label without the "(Q=...)" suffix
@@ -166,12 +177,13 @@ def tradeoff(result, path: str | Path) -> Path | None:
                             capsize=2, lw=1.2, ms=5, label=name if fixed else f"{name}, scenario Q")
                 for (lb, _), xi, yi in zip(sel, x, y):
                     q = _q_value(result.entries["pursuer"][lb])
-                    ax.annotate(f"Q={q}" if fixed else "scen. Q", (xi, yi), textcoords="offset points",
-                                xytext=(4, 4), fontsize=7, color=f"C{n}")
+                    marks.append((f"Q={q}" if fixed else "scen. Q", xi, yi, f"C{n}"))
         his = [result.metric(lb, e)["pursuer_collision_hi"] for labels in fams.values() for lb in labels
                if result.index(lb, e) is not None]
         ax.set_xlim(-0.02, min(1.0, max(his, default=1.0) + 0.05))
         ax.set_ylim(0, 1.02)
+        for mark in marks:
+            _point_label(ax, *mark)
         ax.set_xlabel("pursuer collision rate (true obstacle)")
         ax.set_ylabel("capture rate")
         ax.set_title(f"vs {e}")

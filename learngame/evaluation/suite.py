@@ -374,7 +374,10 @@ def group_cost(group: list[Pairing], entries: dict[str, dict[str, Entry]]) -> fl
 
 
 def _worker_init() -> None:
+    import signal
+
     torch.set_num_threads(1)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the parent stops the pool and prints the one line
 
 
 def _bar(total: int, desc: str, position: int = 0):

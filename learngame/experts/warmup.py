@@ -28,6 +28,8 @@ COMPILE_ESTIMATE_S = 150
 """First-compile time measured on a fresh clone (2 shared cores, load 3-7; see README): the "~N s" printed."""
 HEARTBEAT_S = 5.0
 """Longest silence while numba compiles."""
+BEAT_POLL_S = 1.0
+"""How often the heartbeat thread looks at the clock."""
 
 _done = False
 _watching = False
@@ -87,7 +89,7 @@ class _CompileWatch:
 
     def _beat(self) -> None:
         t0 = time.monotonic()
-        while not self.stop.wait(1.0):
+        while not self.stop.wait(BEAT_POLL_S):
             now = time.monotonic()
             with self.lock:
                 if now - self.last >= HEARTBEAT_S:

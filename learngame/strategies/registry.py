@@ -18,6 +18,14 @@ Factory = Callable[[str, dict[str, Any], ScenarioConfig], Strategy]
 
 _REGISTRY: dict[tuple[str, str], Factory | str] = {}
 NUMBA_EXPERTS = ("rhc", "deceptive")
+BELIEF_FREE = {("pursuer", "pure_pursuit"), ("evader", "flee")}
+"""Strategies that read neither the pursuer's risk weight Q, his uncertainty model nor the nominal ``rho_bar``:
+a ``Q`` / ``uncertainty`` override or the ``informed:`` oracle of one would change nothing, so it is refused."""
+
+
+def reads_belief(player: str, spec: str) -> bool:
+    """Whether ``spec`` can react to Q, the uncertainty model or ``rho_bar`` (see :data:`BELIEF_FREE`)."""
+    return (player, spec) not in BELIEF_FREE
 """Specs served by the numba-compiled CPU solvers (compiled once per install, :mod:`learngame.experts.warmup`)."""
 
 
