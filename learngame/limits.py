@@ -31,18 +31,24 @@ DEFAULT_MAX_HOURS = 24.0
 MAX_DECISION_S = 30.0
 """Longest estimated single expert decision accepted."""
 
-# ---- measured costs (CPU, one thread, 2-core development machine; see the README's "Guarantees") ----------
-TRAJ_BYTES_PER_STEP = 1500
-"""simulate: bytes per (episode, step) of the recorded trajectory with the experts' look-ahead at N = 10,
-including the peak copies while it is stacked (measured 2 x the final TensorDict's bytes)."""
-TRAJ_BYTES_PER_STEP_PER_N = 64
-"""... plus this per horizon step (two players' look-ahead paths, float64, and their copies)."""
-EVAL_BYTES_PER_GAME_STEP = 900
-"""evaluate: peak bytes per (game, step) of a rollout group plus the per-game results kept for the report."""
-DATASET_BYTES_PER_DECISION = 2600
-"""generate / distill: bytes per recorded decision (both players' info sets, features, outputs, look-ahead)."""
-GRID_BYTES_PER_POINT = 400
-"""rcs-field: peak bytes per grid point per panel (positions, sensitivities, relevance, norms in float64)."""
+# ---- measured costs (CPU, one thread, 2-core development machine, peak-RSS slopes) ------------------------
+MARGIN = 1.5
+"""Safety factor on the measured memory costs below."""
+TRAJ_BYTES_PER_STEP = 600
+"""simulate: bytes per (episode, step) of a run without RHC players (peak-RSS slope: 410-490 B, pure pursuit vs
+flee, B = 256 and 1024)."""
+TRAJ_BYTES_PER_STEP_PER_N = 150
+"""... plus this per RHC player and horizon step (look-ahead paths and solver records: 3.4 kB per step at
+N = 10 and 12.2 kB at N = 40 for two RHC players)."""
+EVAL_BYTES_PER_GAME = 5000
+"""evaluate: peak bytes per game held (results, scenarios, rollout state): peak-RSS slope 4.9 kB per game,
+quick suite, K = 128 -> 512 (11520 -> 46080 games)."""
+DATASET_BYTES_PER_DECISION = 1600
+"""generate: bytes per recorded decision with the RHC experts' extras (1584 B on disk, 16 episodes)."""
+DISTILL_BYTES_PER_SAMPLE = 600
+"""distill: bytes per aggregated sample (features, target, ids; train/val and mirrored copies, resume copy)."""
+GRID_BYTES_PER_POINT = 130
+"""rcs-field: peak bytes per grid point per panel (peak-RSS slope 106-128 B at grid 1001 and 2001)."""
 RHC_DECISION_S = 5.0e-3
 """One RHC expert decision (Gauss-Seidel game, one row) at the default horizon N = 10: a closed-loop step of
 Fig. DOC_colli (two RHC players) took 10.5 ms at load 6."""
@@ -157,9 +163,11 @@ def check_players_time(games: float, steps: int, players: list[tuple[str, str, d
 
 def check_simulate(cfg: Any, episodes: int, count_key: str = "--episodes") -> None:
     """``simulate`` (and each paper case): the recorded trajectory's memory and the decisions' time."""
+    from learngame.strategies.registry import NUMBA_EXPERTS
+
     T = steps_of(cfg.scenario)
-    n = max(_horizon(cfg.pursuer.settings), _horizon(cfg.evader.settings))
-    per_step = TRAJ_BYTES_PER_STEP + TRAJ_BYTES_PER_STEP_PER_N * n
+    horizons = sum(_horizon(p.settings) for p in (cfg.pursuer, cfg.evader) if p.strategy in NUMBA_EXPERTS)
+    per_step = MARGIN * (TRAJ_BYTES_PER_STEP + TRAJ_BYTES_PER_STEP_PER_N * horizons)
     require_memory(count_key, episodes * (T + 1) * per_step,
                    f"{episodes} episodes x {T + 1} steps of recorded trajectory")
     check_players_time(episodes, T, [("pursuer", cfg.pursuer.strategy, cfg.pursuer.settings),
@@ -170,7 +178,7 @@ def check_simulate(cfg: Any, episodes: int, count_key: str = "--episodes") -> No
 def check_grid(grid: int, panels: int = 1) -> None:
     """``rcs-field --grid``: the field's memory (``grid^2`` points per panel)."""
     if isinstance(grid, int) and grid >= 1:
-        require_memory("--grid", panels * float(grid) ** 2 * GRID_BYTES_PER_POINT,
+        require_memory("--grid", MARGIN * panels * float(grid) ** 2 * GRID_BYTES_PER_POINT,
                        f"a {grid} x {grid} grid ({panels} panel{'s' if panels > 1 else ''})")
 
 
@@ -188,7 +196,7 @@ def check_generate(cfg: Any) -> None:
     complete chunks stay intact and ``--resume`` finishes)."""
     game = cfg.game
     T = steps_of(game.scenario)
-    require_memory("batch_size", cfg.batch_size * T * DATASET_BYTES_PER_DECISION * 2,
+    require_memory("batch_size", 3 * MARGIN * cfg.batch_size * T * DATASET_BYTES_PER_DECISION,  # the chunk + 2 copies
                    f"a chunk of {cfg.batch_size} episodes x {T} steps")
     check_players_time(cfg.episodes, T, [("game.pursuer", game.pursuer.strategy, game.pursuer.settings),
                                          ("game.evader", game.evader.strategy, game.evader.settings)], "episodes",
@@ -205,7 +213,7 @@ def check_distill(cfg: Any) -> None:
     rounds = cfg.dagger.rounds
     collected = (0 if cfg.dataset else cfg.bc_episodes) + rounds * cfg.dagger.episodes
     key = "bc_episodes" if cfg.bc_episodes * (0 if cfg.dataset else 1) >= rounds * cfg.dagger.episodes else "dagger.episodes"
-    require_memory(key, collected * T * DATASET_BYTES_PER_DECISION, f"{collected} relabelled episodes x {T} steps")
+    require_memory(key, MARGIN * collected * T * DISTILL_BYTES_PER_SAMPLE, f"{collected} relabelled episodes x {T} steps")
     evals = cfg.eval.episodes * (2 + (rounds if cfg.eval.every_round else 1))
     check_players_time(collected + evals, T, [("expert", cfg.expert.strategy, cfg.expert.settings),
                                               ("opponent", cfg.opponent.strategy, cfg.opponent.settings)], key,
@@ -225,9 +233,8 @@ def check_evaluate(suite: Any, pursuers: list[str] | None = None, evaders: list[
     E = n_scen * suite.monte_carlo.K
     T = max([steps_of(sc.scenario)] + [steps_of(load_case_config(get_case(c)).scenario) for c in sc.paper_cases])
     games = E * len(ps) * len(es)
-    require_memory("monte_carlo.K", games * T * EVAL_BYTES_PER_GAME_STEP,
-                   f"{len(ps)} x {len(es)} pairings x {E} episodes ({n_scen} scenarios x K={suite.monte_carlo.K}) "
-                   f"x {T} steps")
+    require_memory("monte_carlo.K", MARGIN * games * EVAL_BYTES_PER_GAME,
+                   f"{len(ps)} x {len(es)} pairings x {E} episodes ({n_scen} scenarios x K={suite.monte_carlo.K})")
     per_game = sum(decision_seconds(e.strategy, e.settings) for e in ps) / max(len(ps), 1) + \
         sum(decision_seconds(e.strategy, e.settings) for e in es) / max(len(es), 1)
     require_time("monte_carlo.K", games * T * per_game, f"{games} games x {T} steps")
