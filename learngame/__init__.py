@@ -1,6 +1,6 @@
 """learngame: learned strategies for differential games with asymmetric information.
 
-The pursuit-evasion game with an uncertain moving obstacle of Makkapati et al. (desensitized pursuer,
+The pursuit-evasion game with an uncertain moving obstacle of Comandur, Vechalapu, Makkapati et al. (desensitized pursuer,
 deceptive evader), its receding-horizon experts, batched environments, and neural policies distilled
 from the experts. See README.md for the equation-to-module map.
 

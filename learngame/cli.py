@@ -26,7 +26,7 @@ from learngame.scale import ChunkFailedError  # no Ray import: learngame.scale l
 
 DESCRIPTION = (
     "learngame: learned strategies for the pursuit-evasion game with an uncertain moving obstacle "
-    "(Makkapati et al.). Run `learngame COMMAND --help` for a command's options."
+    "(Comandur, Vechalapu, Makkapati, Tsiotras, Hutchinson). Run `learngame COMMAND --help` for a command's options."
 )
 EPILOG = (
     "Every command takes --set key=value overrides; an error is one line on stderr (exit 2), Ctrl-C exits 130. "

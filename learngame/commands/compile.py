@@ -18,7 +18,8 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.quiet:
         print("learngame: loading torch and the RHC experts ...", file=sys.stderr, flush=True)
-    from learngame.experts.warmup import ensure_compiled
+    from learngame.experts.warmup import ensure_compiled, quiet_guard
 
-    ensure_compiled(verbose=not args.quiet)
+    with quiet_guard("loading torch and the experts"):
+        ensure_compiled(verbose=not args.quiet)
     return 0

@@ -129,23 +129,27 @@ def run(args: argparse.Namespace) -> int:
             f"{len(names)} case{'s' if len(names) != 1 else ''} ({', '.join(names)})" if names else "all eight cases")
         print(f"reproduce-paper: {what} -> {out or 'runs/reproduce-paper-<timestamp>'}; loading torch and the "
               "experts ...", file=sys.stderr, flush=True)  # a first line within a second, before the imports
-    from learngame.paper import markdown_table, parameter_table, run_cases, select_cases, update_doc_blocks
-    from learngame.runs import RunDir
+    from learngame.experts.warmup import quiet_guard
 
-    if args.from_run:
-        path = Path(args.from_run) / "metrics.json"
-        if not path.is_file():
-            raise FileNotFoundError(f"--from-run: {path} not found")
-        rows = json.loads(path.read_text())
-        overrides = rows[0]["overrides"] if rows else []
-        print(markdown_table(rows))
-        if args.doc:
-            update_doc_blocks(args.doc, {args.doc_tag: _doc_block(rows, overrides), "parameters": parameter_table()})
-        return 0
+    with quiet_guard("loading torch and the experts"):  # a line at least every 5 s until the first case starts
+        from learngame.paper import markdown_table, parameter_table, run_cases, select_cases, update_doc_blocks
+        from learngame.runs import RunDir
+
+        if args.from_run:
+            path = Path(args.from_run) / "metrics.json"
+            if not path.is_file():
+                raise FileNotFoundError(f"--from-run: {path} not found")
+            rows = json.loads(path.read_text())
+            overrides = rows[0]["overrides"] if rows else []
+            print(markdown_table(rows))
+            if args.doc:
+                update_doc_blocks(args.doc, {args.doc_tag: _doc_block(rows, overrides), "parameters": parameter_table()})
+            return 0
+        if not args.variants:
+            cases = select_cases(names)
+            _check_cases(cases, args)
     if args.variants:
         return _run_variants(args, out)
-    cases = select_cases(names)
-    _check_cases(cases, args)
     with RunDir("reproduce-paper", out=out, device=args.device) as rd:
         rd.meta["source_md5"] = _source_hashes()
         rd.write_json("request.json", {"cases": [c.name for c in cases], "mode": args.mode, "overrides": args.overrides})

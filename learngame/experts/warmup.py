@@ -22,10 +22,12 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
-COMPILE_ESTIMATE_S = 150
-"""First-compile time measured on a fresh clone (2 shared cores, load 3-7; see README): the "~N s" printed."""
+COMPILE_ESTIMATE_S = 240
+"""CPU seconds of the first compile, measured on a fresh clone (149 functions; 4 min 1 s of user CPU for the
+whole first ``reproduce-paper`` quickstart run, whose wall time was 13 min at load 7-11): the "~N" printed."""
 HEARTBEAT_S = 5.0
 """Longest silence while numba compiles."""
 BEAT_POLL_S = 1.0
@@ -35,8 +37,35 @@ _done = False
 _watching = False
 
 
+_last_said = [time.monotonic()]
+"""When :func:`_say` last printed (the heartbeats stay quiet while other lines come often enough)."""
+
+
 def _say(msg: str) -> None:
     print(f"learngame: {msg}", file=sys.stderr, flush=True)
+    _last_said[0] = time.monotonic()
+
+
+@contextmanager
+def quiet_guard(what: str, say: Callable[[str], None] = _say) -> Iterator[None]:
+    """While the block runs (imports, set-up), print ``... still <what> (N s)`` whenever nothing has been printed
+    through :func:`_say` for :data:`HEARTBEAT_S` seconds: a start-up on a loaded machine never looks hung."""
+    stop = threading.Event()
+    t0 = _last_said[0] = time.monotonic()
+
+    def beat() -> None:
+        while not stop.wait(BEAT_POLL_S):
+            now = time.monotonic()
+            if now - _last_said[0] >= HEARTBEAT_S and not (_WATCH is not None and _WATCH.started is not None):
+                say(f"  ... still {what} ({now - t0:.0f} s)")
+                _last_said[0] = now
+
+    thread = threading.Thread(target=beat, name="learngame-start-heartbeat", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
 
 
 class _CompileWatch:
@@ -67,8 +96,8 @@ class _CompileWatch:
                     self.started = self.last = time.monotonic()
                     if not self.announced:
                         self.announced = True
-                        self.say(f"compiling the RHC solvers (numba), once per install: ~{COMPILE_ESTIMATE_S} s on two "
-                                 "cores; later runs load them from the cache in about a second"
+                        self.say(f"compiling the RHC solvers (numba), once per install: ~{COMPILE_ESTIMATE_S // 60} min "
+                                 "of CPU time (longer on a busy machine); later runs load them from the cache in seconds"
                                  + (" (`learngame compile` does this up front)" if self.hint else ""))
                     self._start_heartbeat()
         elif event.is_end:
