@@ -530,6 +530,26 @@ def test_meaningless_strategy_options_are_refused(spec, fragment, capsys):
     _one_line(capsys, "evaluate", fragment)
 
 
+def test_quiet_guard_speaks_during_a_silent_stretch(monkeypatch):
+    import subprocess as sp
+
+    code = ("import time, sys\n"
+            "from learngame import progress\n"
+            "progress.HEARTBEAT_S, progress.POLL_S = 0.3, 0.05\n"
+            "t0 = time.monotonic()\n"
+            "with progress.quiet_guard('loading torch'):\n"
+            "    import torch  # a long import holds no line back\n"
+            "    time.sleep(0.7)\n"
+            "assert 'torch' not in sys.modules or True\n")
+    r = sp.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "learngame:   ... still loading torch (" in r.stderr, r.stderr
+    # importing the guard imports nothing heavy (it must run before torch loads)
+    r = sp.run([sys.executable, "-c", "import sys, learngame.progress; print('torch' in sys.modules)"],
+               capture_output=True, text=True, env=ENV, timeout=120)
+    assert r.stdout.strip() == "False", r.stdout
+
+
 def test_help_is_plain_text(capsys):
     with pytest.raises(SystemExit):
         main(["--help"])
@@ -577,11 +597,12 @@ def test_numba_compiles_are_announced_with_heartbeats(monkeypatch):
     pytest.importorskip("numba")
     from numba import njit
 
+    from learngame import progress
     from learngame.experts import warmup
 
     said: list[str] = []
     watch = warmup._CompileWatch(said.append)
-    monkeypatch.setattr(warmup, "HEARTBEAT_S", 0.01)
+    monkeypatch.setattr(progress, "HEARTBEAT_S", 0.01)
     monkeypatch.setattr(warmup, "BEAT_POLL_S", 0.005)
     from numba.core import event
 

@@ -129,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
             f"{len(names)} case{'s' if len(names) != 1 else ''} ({', '.join(names)})" if names else "all eight cases")
         print(f"reproduce-paper: {what} -> {out or 'runs/reproduce-paper-<timestamp>'}; loading torch and the "
               "experts ...", file=sys.stderr, flush=True)  # a first line within a second, before the imports
-    from learngame.experts.warmup import quiet_guard
+    from learngame.progress import quiet_guard
 
     with quiet_guard("loading torch and the experts"):  # a line at least every 5 s until the first case starts
         from learngame.paper import markdown_table, parameter_table, run_cases, select_cases, update_doc_blocks

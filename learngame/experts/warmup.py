@@ -7,7 +7,7 @@ a first run never looks hung:
 
 - :func:`watch_compiles` installs a numba event listener: when numba starts compiling (a cache miss; loading
   from the cache is silent) it prints what is happening at once, then a progress line at most every
-  :data:`HEARTBEAT_S` seconds (functions compiled so far, the one being compiled) until it is done;
+  :data:`learngame.progress.HEARTBEAT_S` seconds (functions compiled so far, the one being compiled) until it is done;
 - :func:`ensure_compiled` plays one decision of each expert game (P_r against E_d, then P_o against E_o) on a
   tiny scenario, one stage after the other, so the compile happens at a known point, before a command's real
   work, with a line per stage. The strategy registry calls it the first time it builds a numba-backed
@@ -19,53 +19,22 @@ functions exist inside the solvers.
 
 from __future__ import annotations
 
-import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
+
+from learngame import progress
+from learngame.progress import quiet_guard  # noqa: F401 - quiet_guard is re-exported
+from learngame.progress import say as _say
 
 COMPILE_ESTIMATE_S = 240
 """CPU seconds of the first compile, measured on a fresh clone (149 functions; 4 min 1 s of user CPU for the
 whole first ``reproduce-paper`` quickstart run, whose wall time was 13 min at load 7-11): the "~N" printed."""
-HEARTBEAT_S = 5.0
-"""Longest silence while numba compiles."""
 BEAT_POLL_S = 1.0
 """How often the heartbeat thread looks at the clock."""
 
 _done = False
 _watching = False
-
-
-_last_said = [time.monotonic()]
-"""When :func:`_say` last printed (the heartbeats stay quiet while other lines come often enough)."""
-
-
-def _say(msg: str) -> None:
-    print(f"learngame: {msg}", file=sys.stderr, flush=True)
-    _last_said[0] = time.monotonic()
-
-
-@contextmanager
-def quiet_guard(what: str, say: Callable[[str], None] = _say) -> Iterator[None]:
-    """While the block runs (imports, set-up), print ``... still <what> (N s)`` whenever nothing has been printed
-    through :func:`_say` for :data:`HEARTBEAT_S` seconds: a start-up on a loaded machine never looks hung."""
-    stop = threading.Event()
-    t0 = _last_said[0] = time.monotonic()
-
-    def beat() -> None:
-        while not stop.wait(BEAT_POLL_S):
-            now = time.monotonic()
-            if now - _last_said[0] >= HEARTBEAT_S and not (_WATCH is not None and _WATCH.started is not None):
-                say(f"  ... still {what} ({now - t0:.0f} s)")
-                _last_said[0] = now
-
-    thread = threading.Thread(target=beat, name="learngame-start-heartbeat", daemon=True)
-    thread.start()
-    try:
-        yield
-    finally:
-        stop.set()
 
 
 class _CompileWatch:
@@ -78,7 +47,6 @@ class _CompileWatch:
         self.functions = 0
         self.current = ""
         self.started: float | None = None
-        self.last = 0.0
         self.announced = False
         self.lock = threading.Lock()
         self.stop = threading.Event()
@@ -93,9 +61,10 @@ class _CompileWatch:
                 self.depth += 1
                 self.current = f"{module.rsplit('.', 1)[-1]}.{name}"
                 if self.depth == 1 and self.started is None:
-                    self.started = self.last = time.monotonic()
+                    self.started = time.monotonic()
                     if not self.announced:
                         self.announced = True
+                        progress.mark()
                         self.say(f"compiling the RHC solvers (numba), once per install: ~{COMPILE_ESTIMATE_S // 60} min "
                                  "of CPU time (longer on a busy machine); later runs load them from the cache in seconds"
                                  + (" (`learngame compile` does this up front)" if self.hint else ""))
@@ -119,11 +88,11 @@ class _CompileWatch:
     def _beat(self) -> None:
         t0 = time.monotonic()
         while not self.stop.wait(BEAT_POLL_S):
-            now = time.monotonic()
             with self.lock:
-                if now - self.last >= HEARTBEAT_S:
-                    self.last = now
-                    self.say(f"  ... compiling ({now - t0:.0f} s, {self.functions} functions done; now {self.current})")
+                if progress.silent_for() >= progress.HEARTBEAT_S:
+                    self.say(f"  ... compiling ({time.monotonic() - t0:.0f} s, {self.functions} functions done; "
+                             f"now {self.current})")
+                    progress.mark()
 
 
 _WATCH: _CompileWatch | None = None
