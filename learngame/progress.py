@@ -21,6 +21,33 @@ POLL_S = 1.0
 
 _last_said = [time.monotonic()]
 """When a line was last printed through :func:`say` (or :func:`mark`)."""
+_lock = threading.RLock()
+"""Held while a heartbeat decides and prints: two heartbeats never print over each other."""
+_busy = [0]
+"""Reporters that print their own heartbeats now (a numba compile): the guard stays quiet meanwhile."""
+
+
+@contextmanager
+def reporting() -> Iterator[None]:
+    """Mark a stretch in which another reporter keeps the user informed (the guards stay quiet)."""
+    with _lock:
+        _busy[0] += 1
+    try:
+        yield
+    finally:
+        with _lock:
+            _busy[0] -= 1
+
+
+def beat_if_quiet(emit: Callable[[str], None], text: Callable[[], str], guard: bool = False) -> bool:
+    """Print ``text()`` through ``emit`` if nothing was said for :data:`HEARTBEAT_S` (a ``guard`` also waits while
+    another reporter is busy); returns whether it printed."""
+    with _lock:
+        if silent_for() < HEARTBEAT_S or (guard and _busy[0]):
+            return False
+        emit(text())
+        mark()
+        return True
 
 
 def mark() -> None:
@@ -33,8 +60,9 @@ def silent_for() -> float:
 
 
 def say(msg: str) -> None:
-    print(f"learngame: {msg}", file=sys.stderr, flush=True)
-    mark()
+    with _lock:
+        print(f"learngame: {msg}", file=sys.stderr, flush=True)
+        mark()
 
 
 @contextmanager
@@ -46,9 +74,7 @@ def quiet_guard(what: str, emit: Callable[[str], None] = say) -> Iterator[None]:
 
     def beat() -> None:
         while not stop.wait(POLL_S):
-            if silent_for() >= HEARTBEAT_S:
-                emit(f"  ... still {what} ({time.monotonic() - t0:.0f} s)")
-                mark()
+            beat_if_quiet(emit, lambda: f"  ... still {what} ({time.monotonic() - t0:.0f} s)", guard=True)
 
     thread = threading.Thread(target=beat, name="learngame-heartbeat", daemon=True)
     thread.start()

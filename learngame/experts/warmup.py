@@ -78,21 +78,22 @@ class _CompileWatch:
                     self.started = None
 
     def _start_heartbeat(self) -> None:
+        self._busy = progress.reporting()
+        self._busy.__enter__()  # the start-up guard stays quiet while this one reports
         self.stop.clear()
         self.thread = threading.Thread(target=self._beat, name="learngame-compile-heartbeat", daemon=True)
         self.thread.start()
 
     def _stop_heartbeat(self) -> None:
         self.stop.set()
+        self._busy.__exit__(None, None, None)
 
     def _beat(self) -> None:
         t0 = time.monotonic()
         while not self.stop.wait(BEAT_POLL_S):
             with self.lock:
-                if progress.silent_for() >= progress.HEARTBEAT_S:
-                    self.say(f"  ... compiling ({time.monotonic() - t0:.0f} s, {self.functions} functions done; "
-                             f"now {self.current})")
-                    progress.mark()
+                progress.beat_if_quiet(self.say, lambda: f"  ... compiling ({time.monotonic() - t0:.0f} s, "
+                                       f"{self.functions} functions done; now {self.current})")
 
 
 _WATCH: _CompileWatch | None = None
