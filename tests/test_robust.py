@@ -153,6 +153,21 @@ def test_doc_writes_only_between_its_markers(tmp_path, capsys):
         fs.write_marked_block(readme, b, e, "x")
 
 
+def test_generate_overwrite_replaces_a_dataset_but_not_one_being_written(dataset, tmp_path, capsys):
+    ds = _copy(dataset, tmp_path / "ds")
+    args = ["generate", "--config", GEN, *sum((["--set", s] for s in CHEAP), []), "--set", "episodes=4", "--out", str(ds)]
+    lock = store.acquire_writer(ds, (1, 2), 3)  # a live writer of shard 1/2
+    try:
+        assert main([*args, "--overwrite"]) == 2
+        _one_line(capsys, "generate", "--overwrite:", "is being written by another generate", "shard 1/2")
+    finally:
+        lock.release()
+    assert gen.completed_chunks(ds) == [0, 1, 2]
+    assert main([*args, "--overwrite"]) == 0
+    capsys.readouterr()
+    assert gen.completed_chunks(ds) == [0] and gen.load_dataset(ds).batch_size[0] > 0
+
+
 # ---------------------------------------------------------------------------------------- datasets
 
 
