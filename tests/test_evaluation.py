@@ -328,10 +328,11 @@ def test_confirmatory_family_holm_tost_and_claims(tmp_path):
 
 def test_net_deception_gain_is_zero_for_a_pursuer_who_ignores_rho():
     """Pure pursuit ignores the obstacle, so his informed twin plays the same games: his 'deception gain' is
-    all from the evader playing near the obstacle, and the net gain is exactly 0."""
+    all from the evader playing near the obstacle, and the net gain is exactly 0. ('informed:pure_pursuit' is
+    refused as meaningless, so his twin is a second plain entry.)"""
     cfg = _suite()
     cfg.latency.decisions = 0
-    cfg.pursuers.append(EntryConfig("ipp", "informed:pure_pursuit"))
+    cfg.pursuers.append(EntryConfig("ipp", "pure_pursuit"))
     cfg.evaders.append(EntryConfig("lEd", f"checkpoint:{CKPT / 'evader_ed_dagger.pt'}"))
     cfg.deception = [["lEd", "lE"]]
     cfg.information = [["pp", "ipp"]]

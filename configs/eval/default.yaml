@@ -49,7 +49,7 @@ pursuers:
   - {name: oracle P_o, strategy: "informed:rhc", Q: 0.0}   # informed, so no hedging: Q = 0
   - {name: oracle learned P, strategy: "informed:checkpoint:checkpoints/pursuer_risk_dagger.pt"}
   - {name: oracle learned P (Q=0), strategy: "informed:checkpoint:checkpoints/pursuer_risk_dagger.pt", Q: 0.0}
-  - {name: informed pure pursuit, strategy: "informed:pure_pursuit"}
+  - {name: informed pure pursuit, strategy: pure_pursuit}   # ignores rho_bar: his own informed twin
   # the risk/performance trade-off: the same strategy at a fixed Q (uncertainty model of the scenario)
   - {name: P_r (Q=0), strategy: rhc, Q: 0.0}
   - {name: P_r (Q=0.5), strategy: rhc, Q: 0.5}

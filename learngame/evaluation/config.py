@@ -335,9 +335,15 @@ class EvalSuiteConfig:
                 for j, n in enumerate(pair):
                     if n not in names[player]:
                         raise ConfigError(f"{field_name}[{i}][{j}]: unknown {player} entry {n!r}")
+        from learngame.strategies.registry import reads_belief
+
         entries = {e.label: e for e in self.pursuers}
-        for i, (_, informed) in enumerate(self.information):
-            if not entries[informed].informed:
+        for i, (base, informed) in enumerate(self.information):
+            twin = entries[informed]
+            # a pursuer who ignores rho_bar (pure pursuit) is his own informed twin: a second plain entry
+            own_twin = not twin.informed and twin.strategy == entries[base].strategy \
+                and not reads_belief("pursuer", twin.strategy)
+            if not (twin.informed or own_twin):
                 raise ConfigError(f"information[{i}][1]: {informed!r} is not an 'informed:' pursuer entry")
 
 
