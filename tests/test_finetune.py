@@ -335,10 +335,10 @@ def test_cli_finetune_and_evaluate(tiny_runs, tmp_path, capsys):
     assert main(["finetune", "--config", str(TINY), "--evaluate", f"start={ckpt}", f"tuned={tuned}",
                  "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "tuned (Q=1) - start (Q=1)" in text and "tuned (Q=0) - expert pure_pursuit (Q=0)" in text
+    assert "tuned (Q=1) - start (Q=1)" in text and "tuned (Q=0) - expert pure_pursuit" in text and "(Q=0) - expert pure_pursuit (Q" not in text
     result = json.loads((out / "results.json").read_text())
     assert (out / "figures" / "tradeoff.png").is_file() and (out / "report.md").is_file()
-    m = next(r for r in result["metrics"] if r["pursuer"] == "expert pure_pursuit (Q=1)")
+    m = next(r for r in result["metrics"] if r["pursuer"] == "expert pure_pursuit")
     assert sum(m[f"{e}_k"] for e in ("capture", "pursuer_collision", "evader_collision", "timeout")) == 12
     assert main(["finetune", "--config", str(TINY), "--set", "window=0"]) == 2
     assert "window" in capsys.readouterr().err

@@ -544,7 +544,11 @@ def eval_suite(cfg: FinetuneConfig, checkpoints: dict[str, str | Path], player: 
     a = cfg.acceptance
     qs = list(a.Q) if (a.Q is not None and player == "pursuer") else [None]
 
+    from learngame.strategies.registry import reads_belief
+
     def variants(label: str, spec: str, settings: dict) -> list[EntryConfig]:
+        if not (spec.startswith("checkpoint:") or reads_belief(player, spec)):
+            return [EntryConfig(label, spec, dict(settings))]  # Q would change nothing: one entry for every Q
         return [EntryConfig(label if q is None else f"{label} (Q={q:g})", spec, dict(settings), Q=q) for q in qs]
 
     own: list = []
@@ -558,6 +562,7 @@ def eval_suite(cfg: FinetuneConfig, checkpoints: dict[str, str | Path], player: 
         if a.matched_margin and margin > 0 and a.expert in ("rhc", "deceptive"):
             experts.append(f"expert {a.expert} (margin {margin:g})")
             own += variants(experts[-1], a.expert, {**a.expert_settings, "margin": margin})
+    belief_free = {x.name for x in own if x.Q is None and x.name in experts and qs != [None]}
     other = [EntryConfig("opponent", a.opponent if not a.opponent.startswith("checkpoint:") else
                          f"checkpoint:{checkpoint_path(a.opponent)}", dict(a.opponent_settings))]
     names = list(checkpoints)
@@ -570,7 +575,8 @@ def eval_suite(cfg: FinetuneConfig, checkpoints: dict[str, str | Path], player: 
             comps.append(ComparisonConfig(player, lab(name), lab(names[0]), outcomes=list(EVENTS)))
         for name in names:
             for e in experts:
-                comps.append(ComparisonConfig(player, lab(name), lab(e), outcomes=list(EVENTS)))
+                ref = e if e in belief_free else lab(e)
+                comps.append(ComparisonConfig(player, lab(name), ref, outcomes=list(EVENTS)))
     pursuers, evaders = (own, other) if player == "pursuer" else (other, own)
     suite = sampled_suite(f"{cfg.name}-eval", scenario=cfg.scenario, distribution=cfg.distribution, seed=a.seed,  # type: ignore[arg-type]
                           episodes=a.episodes, pursuers=pursuers, evaders=evaders, comparisons=comps, K=a.K,
