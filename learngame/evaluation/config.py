@@ -30,11 +30,14 @@ from learngame.config import (
     _validate_Q,
     load_config,
 )
+from learngame.evaluation.shield_report import ShieldConfig
+from learngame.evaluation.shield_report import validate as validate_shield
 from learngame.resources import data_dir
 from learngame.uncertainty import TrueRhoConfig
 
 PLAYERS = ("pursuer", "evader")
 INFORMED = "informed:"
+SHIELDED = "shielded:"
 ENTRY_KEYS = ("name", "Q", "uncertainty")
 """Keys of a ``SPEC@key=value`` option that go to the entry itself (every other key is a strategy setting)."""
 CONFIG_DIR = data_dir("configs") / "eval"
@@ -71,9 +74,9 @@ class EntryConfig:
         if self.name:
             return self.name
         base = self.strategy
-        if base.startswith("checkpoint:") or base.startswith(INFORMED + "checkpoint:"):
-            prefix = INFORMED if self.informed else ""
-            base = prefix + "ckpt:" + Path(self.base_strategy.split(":", 1)[1]).stem
+        head, sep, path = base.partition("checkpoint:")
+        if sep and set(head.split(":")[:-1]) <= {"informed", "shielded"}:  # [informed:][shielded:]checkpoint:PATH
+            base = head + "ckpt:" + Path(path).stem
         opts = [f"{k}={_short(v)}" for k, v in self.settings.items()]
         if self.Q is not None:
             opts.append(f"Q={_short(self.Q)}")
@@ -256,6 +259,8 @@ class EvalSuiteConfig:
     """``[deceptive evader, original evader]`` pairs: the deception gain of every pursuer that plays both."""
     information: list[list[str]] = field(default_factory=list)
     """``[pursuer, informed pursuer]`` pairs: the value of information against every evader both play."""
+    shield: list[ShieldConfig] = field(default_factory=list)
+    """Shielded entries and their unshielded twins: the report's *Safety shield* section (docs/shield.md)."""
     latency: LatencyConfig = field(default_factory=LatencyConfig)
     """Batch-1 latency measurement."""
     gallery: GalleryConfig = field(default_factory=GalleryConfig)
@@ -327,6 +332,8 @@ class EvalSuiteConfig:
                 for j, n in enumerate(pair):
                     if n not in names[player]:
                         raise ConfigError(f"{field_name}[{i}][{j}]: unknown {player} entry {n!r}")
+        validate_shield(self.shield, names, {"pursuer": {e.label: e.strategy for e in self.pursuers},
+                                             "evader": {e.label: e.strategy for e in self.evaders}})
         entries = {e.label: e for e in self.pursuers}
         for i, (_, informed) in enumerate(self.information):
             if not entries[informed].informed:
@@ -393,7 +400,10 @@ def resolve_suite_path(path: str | Path | None) -> Path:
 
 def resolve_checkpoint(spec: str, base: Path | None) -> str:
     """``checkpoint:PATH`` with a relative PATH found from the current folder, else from the suite file's folder
-    or one of its parents (so ``checkpoint:checkpoints/x.pt`` works from anywhere in the repository)."""
+    or one of its parents (so ``checkpoint:checkpoints/x.pt`` works from anywhere in the repository); also
+    behind ``shielded:``."""
+    if spec.startswith(SHIELDED):
+        return SHIELDED + resolve_checkpoint(spec[len(SHIELDED):], base)
     if not spec.startswith("checkpoint:"):
         return spec
     raw = Path(spec.split(":", 1)[1])

@@ -12,6 +12,7 @@ import torch
 from tensordict import TensorDict
 
 from learngame.evaluation import metrics as M
+from learngame.evaluation import shield_report as SR
 from learngame.evaluation import stats as st
 from learngame.evaluation.config import (
     BlockConfig,
@@ -54,7 +55,10 @@ class EvaluationResult:
     information: list[dict[str, Any]] = field(default_factory=list)
     latency: list[dict[str, Any]] = field(default_factory=list)
     claims: list[dict[str, Any]] = field(default_factory=list)
-    """One row per confirmatory hypothesis (:func:`claims`); ``docs/claims.md`` is their table."""
+    """One row per confirmatory hypothesis (:func:`claims`) and per declared shield bound; ``docs/claims.md`` is
+    their table."""
+    shield: list[dict[str, Any]] = field(default_factory=list)
+    """One row per shield pair and opponent (:func:`learngame.evaluation.shield_report.analyse`)."""
     decisions: dict[tuple[str, str], TensorDict] = field(default_factory=dict)
     """Recorded decisions of the pairings named in ``evaluate(record=...)``: ``[M]`` rows with ``row``
     (episode), ``step``, the player's ``info`` and ``action`` (episode-major)."""
@@ -158,6 +162,8 @@ def _apply_players(cfg: EvalSuiteConfig, pursuers, evaders, notes: list[str]) ->
         kept = [p for p in pairs if all(n in names[player] for n in p)]
         dropped += len(pairs) - len(kept)
         setattr(cfg, fld, kept)
+    cfg.shield, n = SR.restrict(cfg.shield, names)
+    dropped += n
     if dropped:
         notes.append(f"{dropped} analyses of the suite file were dropped: their entries are not in --pursuers/--evaders")
     return cfg
@@ -343,6 +349,8 @@ def analyse(
                 row.update({f"batch1_{k}": v for k, v in one.summary().items()})
             res.latency.append(row)
     res.claims = claims(res)
+    res.shield = SR.analyse(res)
+    res.claims += SR.bound_claims(res, len(res.claims) + 1)
     return res
 
 

@@ -15,6 +15,7 @@ from typing import Any
 import torch
 
 from learngame.evaluation import figures as F
+from learngame.evaluation import shield_report as SR
 from learngame.evaluation.metrics import OUTCOME_NAMES
 
 SHORT = {"capture": "capture", "pursuer_collision": "P collision", "evader_collision": "E collision", "timeout": "timeout"}
@@ -81,6 +82,8 @@ def comparisons_table(rows_in: list[dict]) -> str:
 
 def claim_cells(c: dict) -> dict[str, str]:
     """The claims table's formatted cells of one claim (the strings README quotes are these)."""
+    if c.get("kind") == "bound":
+        return SR.claim_cells(c, _pp)
     est = c["note"] if c["note"] else f"{_pp(c['estimate'])} pp [{_pp(c['lo'])}, {_pp(c['hi'])}]"
     return {
         "rates": f"{_pp(c['a_rate'], sign=False)}% vs {_pp(c['b_rate'], sign=False)}%",
@@ -98,8 +101,8 @@ def claims_table(claims: list[dict]) -> str:
     rows = []
     for c in claims:
         cell = claim_cells(c)
-        rows.append([c["id"], c["claim"] or "", f"{c['a']} - {c['b']}", c["opponent"], c["outcome"], cell["rates"],
-                     cell["estimate"] + ("" if c["interval"] == "95%" else " (90%)"), cell["pairs"], c["test"],
+        rows.append([c["id"], c["claim"] or "", cell.get("pair", f"{c['a']} - {c['b']}"), c["opponent"], c["outcome"], cell["rates"],
+                     cell["estimate"] + (" (90%)" if c["interval"].startswith("90%") else ""), cell["pairs"], c["test"],
                      cell["p"], cell["p_holm"], c["verdict"], cell["agreement"]])
     return _table(["id", "claim", "a - b", "opponent", "outcome", "rates a vs b", "difference [interval]",
                    "discordant (a only vs b only)", "test", "p", "Holm p", "what it says", "outcome agreement"], rows)
@@ -116,9 +119,17 @@ def claims_markdown(result, command: str) -> str:
              "Each row is one confirmatory hypothesis of the suite: the difference a - b of the outcome's rate in "
              "percentage points (same episodes) with Tango's 95% score interval on the Rao-Scott effective table "
              "(90% and TOST for an equivalence claim), the exact McNemar p and Holm's adjusted p over the "
-             f"{len(result.claims)} hypotheses. 'a lower' / 'a higher': Holm p < 0.05.", "",
+             f"{result.meta.get('family_size', len(result.claims))} hypotheses. 'a lower' / 'a higher': Holm p < 0.05."
+             + _bounds_note(result), "",
              claims_table(result.claims), ""]
     return "\n".join(lines)
+
+
+def _bounds_note(result) -> str:
+    n = sum(c.get("kind") == "bound" for c in result.claims)
+    return (f" The {n} rows with test 'rate' are the safety shield's bounds (suite key `shield`, `claim_opponents`): "
+            "the observed count of the event with its 95% Wilson interval at the effective n, outside Holm's family."
+            if n else "")
 
 
 def _ms(x: Any) -> str:
@@ -232,12 +243,13 @@ def markdown(result, figs: dict[str, Any], command: str, fig_prefix: str = "") -
         out += [f"![rates]({fig_prefix}{figs['rates']})", ""]
 
     if result.claims:
-        out += [f"## Confirmatory comparisons ({len(result.claims)} hypotheses, Holm-adjusted)", "",
+        out += [f"## Confirmatory comparisons ({result.meta.get('family_size', len(result.claims))} hypotheses, "
+                "Holm-adjusted)", "",
                 "The report's family of confirmatory hypotheses (`comparisons` with `family: confirmatory`): each "
                 "outcome's difference a - b in percentage points with Tango's 95% score interval (90% for an "
                 "equivalence claim, tested by TOST within its margin), the discordant pairs (a only vs b only), "
                 "the exact McNemar p (TOST p for equivalence) and Holm's adjusted p over the whole family. "
-                "The same table is `docs/claims.md`.", ""]
+                "The same table is `docs/claims.md`." + _bounds_note(result), ""]
         out.append(claims_table(result.claims))
         out.append("")
     groups: dict[str, list[dict]] = {}
@@ -298,6 +310,7 @@ def markdown(result, figs: dict[str, Any], command: str, fig_prefix: str = "") -
         out.append(_table(["pursuer", "informed", "evader", "capture", "capture gain [95%]", "McNemar p", "P collision",
                            "P collision change [95%]", "McNemar p", "median capture time (s)"], rows))
         out.append("")
+    out += SR.section(result, _table)
     fams = F.tradeoff_families(result)
     if fams:
         out += ["## Risk / performance trade-off over Q", ""]
@@ -399,13 +412,14 @@ def write_run(result, out: str | Path, doc: str | Path | None = None, argv: list
                      for p in result.pairings],
         "comparisons": result.comparisons, "deception": result.deception, "information": result.information,
         "latency": result.latency, "claims": result.claims, "notes": result.notes,
+        "shield": result.shield, "shield_latency": SR.latency(result),
         "groups": [{"pairings": g.pairings, "steps": g.steps, "wall_s": g.wall_s, "cpu_s": g.cpu_s}
                    for g in (result.played.groups if result.played is not None else [])],
         "load_average_at_start": result.load,
     }
     run.write_metrics(result.metrics, "results")  # results.csv (and a results.json replaced just below)
     run.write_json("results.json", summary)
-    for name in ("comparisons", "deception", "information", "latency", "claims"):
+    for name in ("comparisons", "deception", "information", "latency", "claims", "shield"):
         rows = getattr(result, name)
         if rows:
             run.write_metrics(rows, name)
@@ -515,7 +529,9 @@ res.comparisons, res.deception, res.information, res.latency  # the paired analy
   is the cross-play matrix); `comparisons`, `deception` and `information` name the paired analyses. A
   comparison's `family: confirmatory` puts its `outcomes` against its `opponents` into the report's family
   (Holm; docs/claims.md, with its `claim` text); `equivalence_margin` makes them TOST equivalence claims.
-  `include_docs` names generated pages included as sections (e.g. `docs/expert_stalls.md`).
+  `include_docs` names generated pages included as sections (e.g. `docs/expert_stalls.md`). `shield` pairs a
+  `shielded:<spec>` entry with its unshielded twin (`{player, shielded, base, expert, opponents,
+  claim_opponents}`): the *Safety shield* section (docs/shield.md).
 - **The same harness behind the trainers.** `learngame distill --evaluate` and `learngame finetune --evaluate`
   build a suite of sampled scenarios (`learngame.evaluation.config.sampled_suite`) and call `evaluate`:
   the same checkpoints, scenarios and seed give the same rates as `learngame evaluate` (tested).
@@ -532,6 +548,6 @@ res.comparisons, res.deception, res.information, res.latency  # the paired analy
   (`learngame.evaluation.suite.plan_groups`): each planning expert plays all of its games of all of its
   pairings in one batch per step. `workers` spreads these rollouts over processes; the numbers do not change.
 - **Outputs.** `results.json` (everything), `results.csv` (one row per pairing), `comparisons.csv`,
-  `deception.csv`, `information.csv`, `latency.csv`, `episodes.csv` / `episodes.pt` (every game),
+  `deception.csv`, `information.csv`, `latency.csv`, `shield.csv`, `episodes.csv` / `episodes.pt` (every game),
   `report.md`, `figures/` and the run's `config.yaml` / `meta.json` (seed, versions, commit).
 """

@@ -11,6 +11,8 @@ rows are clusters) or paired pairs ``a, b [S, K]`` (two strategies on the same e
   rule, **effective n = S scenarios**, as if the K draws were one game.
 - **Rates** (:func:`rate`): the Wilson score interval at the effective counts ``k / DEFF`` of
   ``n / DEFF`` (closed form, equal to ``scipy.stats.binomtest(k, n).proportion_ci("wilson")`` at DEFF = 1).
+- **Pooled rates** (:func:`pooled_rate`): events per trial over clusters of unequal size (a shield's
+  interventions per decision), the same Wilson interval with the ratio estimator's cluster-robust variance.
 - **Paired differences** (:func:`paired_difference`): ``mean(a) - mean(b)`` with **Tango's score
   interval** (Tango 1998, the asymptotic score interval for a difference of paired proportions; it does not
   condition on the number of discordant pairs) computed on the Rao-Scott effective table (every count
@@ -91,6 +93,41 @@ def rate(x: np.ndarray, confidence: float = CONFIDENCE) -> dict[str, float]:
     lo, hi = wilson(k / deff, n / deff, confidence)
     return {"k": k, "n": n, "rate": k / n if n else float("nan"), "lo": lo, "hi": hi, "deff": deff,
             "n_eff": n / deff}
+
+
+def pooled_rate(k: np.ndarray, n: np.ndarray, confidence: float = CONFIDENCE) -> dict[str, float]:
+    """Events per trial pooled over clusters of unequal size, ``sum k / sum n`` (e.g. a shield's interventions per
+    decision, each scenario a cluster of decisions), with the Wilson interval at the effective counts.
+
+    ``k, n``: events and trials per cluster ``[S]`` (``[S, K]`` is summed over its rows first). The design effect
+    is the cluster-robust (linearised ratio-estimator) variance ``S/(S-1) sum_s (k_s - R n_s)^2 / N^2`` over the
+    binomial ``R (1 - R) / (N - 1)``, clamped to ``[1, N / S]``; ``N / S`` where the rate is 0 or 1 (effective
+    n = S clusters: the zero/all-event rule of :func:`rate`). With ``n_s = K`` for every cluster this is
+    :func:`rate` of the ``[S, K]`` booleans. ``se``: the cluster-robust standard error of the ratio.
+    """
+    k, n = np.asarray(k, dtype=float), np.asarray(n, dtype=float)
+    if k.shape != n.shape:
+        raise ValueError(f"pooled_rate: shapes differ, {k.shape} vs {n.shape}")
+    if k.ndim == 2:
+        k, n = k.sum(1), n.sum(1)
+    if (k < 0).any() or (k > n).any():
+        raise ValueError("pooled_rate: needs 0 <= k <= n in every cluster")
+    S, N, total = k.size, float(n.sum()), float(k.sum())
+    if N <= 0:
+        return {"k": total, "n": N, "rate": float("nan"), "lo": float("nan"), "hi": float("nan"), "deff": float("nan"),
+                "n_eff": 0.0, "se": float("nan")}
+    R = total / N
+    cap = N / S
+    v_cluster = S / (S - 1) * float(((k - R * n) ** 2).sum()) / N**2 if S >= 2 else float("nan")
+    if cap <= 1:
+        deff = 1.0
+    elif R * (1 - R) <= 1e-12 or S < 2:
+        deff = cap
+    else:
+        deff = float(min(max(v_cluster / (R * (1 - R) / (N - 1)), 1.0), cap))
+    lo, hi = wilson(total / deff, N / deff, confidence)
+    return {"k": total, "n": N, "rate": R, "lo": lo, "hi": hi, "deff": deff, "n_eff": N / deff,
+            "se": math.sqrt(v_cluster) if S >= 2 else float("nan")}
 
 
 # ------------------------------------------------------------------------------------- paired differences
@@ -262,5 +299,5 @@ def quantiles(x, qs: Sequence[float]) -> list[float]:
 
 __all__ = [
     "CONFIDENCE", "NO_DISCORDANT", "cluster_mean", "design_effect", "holm", "mcnemar_p", "median_ci",
-    "paired_difference", "quantiles", "rate", "tango_interval", "tost", "wilson",
+    "paired_difference", "pooled_rate", "quantiles", "rate", "tango_interval", "tost", "wilson",
 ]

@@ -23,6 +23,7 @@ from tensordict import TensorDict
 from torch import Tensor
 
 from learngame.config import CARTESIAN, POLAR, ConfigError
+from learngame.evaluation import shield_report as SR
 from learngame.evaluation.config import EntryConfig, EvalSuiteConfig, resolve_checkpoint
 from learngame.game.dynamics import nominal_obstacle
 from learngame.game.sensitivity import pursuer_rcs, risk_rate
@@ -168,8 +169,11 @@ class Entry:
 
     @property
     def cost(self) -> float:
-        """Rough relative cost per decision (for splitting work over workers)."""
-        return COST.get((self.player, self.kind), 0.02 if self.kind == "checkpoint" else 0.001)
+        """Rough relative cost per decision (for splitting work over workers); a shielded entry costs its wrapped
+        strategy's plus its RHC fallback's share (:func:`learngame.evaluation.shield_report.shielded_cost`)."""
+        if SR.is_shielded(self.spec):
+            return SR.shielded_cost(self.player, self.spec, self.config.settings, spec_cost)
+        return spec_cost(self.player, self.spec)
 
     @property
     def instance_key(self) -> str:
@@ -189,6 +193,12 @@ class Entry:
             return make_strategy(self.player, self.spec, self.config.settings, cfg.scenarios.scenario, cfg.device)
         except ConfigError as e:
             raise ConfigError(f"{self.player}s[{self.label!r}]: {e}") from None
+
+
+def spec_cost(player: str, spec: str) -> float:
+    """Rough relative cost per decision of a plain spec (:data:`COST`)."""
+    kind = "checkpoint" if spec.startswith("checkpoint:") else spec
+    return COST.get((player, kind), 0.02 if kind == "checkpoint" else 0.001)
 
 
 INSTANCE = "instance"
@@ -318,6 +328,10 @@ class GroupResult:
     cpu_s: float = 0.0
     """CPU time of the process while it played (``time.process_time``): the wall time this group would take
     on an idle core, whatever the load of a shared machine."""
+    extra: dict[str, Tensor] = field(default_factory=dict)
+    """More per-row episode values ``[len(pairings) * E]`` (the shield's: :func:`shield_report.collect`)."""
+    shield_added: dict[str, dict[str, Latency]] = field(default_factory=dict)
+    """Per player and shielded member: the shield's own time per call."""
 
 
 def play_group(
@@ -352,12 +366,14 @@ def play_group(
         for player in ("pursuer", "evader")
     }
     meter = RiskMeter(params, mask, cfg.scenarios.scenario.relevance)
+    nominal = SR.monitor(view)  # the pursuer's clearance to HIS nominal obstacle (the shield's collision causes)
     t0, c0 = time.perf_counter(), time.process_time()
     players = tuple(sorted(set(record.values())))
     keep = Record(state=record_states, info=players, outputs=players)
     res = rollout(params, split["pursuer"], split["evader"], mode=cfg.event_mode, pursuer_view=view,
-                  record=keep if keep.any else None, observers=[meter], progress=progress)
+                  record=keep if keep.any else None, observers=[meter, nominal], progress=progress)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    extra, added = SR.collect(split, nominal, P * E)
     recorded: dict[int, TensorDict] = {}
     if record:
         allrows = res.episode_major().cpu()
@@ -373,7 +389,7 @@ def play_group(
     return GroupResult(
         pairings=[p.index for p in pairings], final=res.final.cpu(), risk=meter.total.cpu(),
         latency={player: split[player].latency for player in split}, decisions=dec, steps=res.steps, wall_s=wall,
-        cpu_s=cpu, recorded=recorded,
+        cpu_s=cpu, recorded=recorded, extra=extra, shield_added=added,
     )
 
 
@@ -490,13 +506,14 @@ def pairings_of(groups: list[list[Pairing]]) -> list[Pairing]:
     return [p for g in groups for p in g]
 
 
-def batch1_latency(cfg: EvalSuiteConfig, scen: Scenarios, entry: Entry) -> Latency:
+def batch1_latency(cfg: EvalSuiteConfig, scen: Scenarios, entry: Entry, strat: Any = None) -> Latency:
     """Per-call times of ``entry`` at batch 1 over up to ``cfg.latency.decisions`` closed-loop decisions
-    (warm starts on), on the suite's first episode, against pure pursuit / flee (which cost nothing)."""
+    (warm starts on), on the suite's first episode, against pure pursuit / flee (which cost nothing).
+    ``strat``: a fresh strategy of ``entry`` to time (default: built here)."""
     from learngame.strategies.base import Flee, PurePursuit
 
     params = scen.params[:1]
-    strat = entry.make(cfg)
+    strat = entry.make(cfg) if strat is None else strat
     if entry.player == "pursuer":
         view = pursuer_view(entry, params, scen.mask[:1].to(params["Q"].device))
         res = rollout(params, strat, Flee(), mode=cfg.event_mode, pursuer_view=view, steps=cfg.latency.decisions)
@@ -510,11 +527,17 @@ class Played:
     """Raw results of a suite: per-episode outcomes of every pairing, latencies, optional trajectories."""
 
     episodes: TensorDict
-    """``[P, E]``: ``outcome``, ``t_end``, ``steps``, ``clear_p``, ``clear_e``, ``risk``."""
+    """``[P, E]``: ``outcome``, ``t_end``, ``steps``, ``clear_p``, ``clear_e``, ``risk``, and the shield's
+    (:mod:`~learngame.evaluation.shield_report`): ``clear_p_nominal`` / ``clear_p_nominal_end`` (the pursuer's
+    clearance to his nominal obstacle, smallest / at the end) and ``shield_<decisions|interventions|empty|unsafe>_<p|e>``."""
     latency_batched: dict[str, dict[str, Latency]]
     latency_batch1: dict[str, dict[str, Latency]]
     groups: list[GroupResult] = field(default_factory=list)
     wall_s: float = 0.0
+    shield_added_batched: dict[str, dict[str, Latency]] = field(default_factory=dict)
+    """Per player and shielded instance name: the shield's own time per call in the suite's rollouts."""
+    shield_added_batch1: dict[str, dict[str, Latency]] = field(default_factory=dict)
+    """The same in the batch-1 run."""
 
 
 def play_suite(
@@ -529,18 +552,30 @@ def play_suite(
               "risk": scen.params["t_max"].dtype}
     data = {k: torch.zeros(P, E, dtype=dt) for k, dt in fields.items()}
     lat_b: dict[str, dict[str, Latency]] = {"pursuer": {}, "evader": {}}
+    add_b: dict[str, dict[str, Latency]] = {"pursuer": {}, "evader": {}}
     for g in groups:
         for j, pi in enumerate(g.pairings):
             fin = g.final[j * E:(j + 1) * E]
             data["outcome"][pi], data["t_end"][pi], data["steps"][pi] = fin["outcome"], fin["t"], fin["step"]
             data["clear_p"][pi], data["clear_e"][pi] = fin["clear_p"], fin["clear_e"]
             data["risk"][pi] = g.risk[j * E:(j + 1) * E]
+            for k, v in g.extra.items():
+                data.setdefault(k, torch.zeros(P, E, dtype=v.dtype))[pi] = v[j * E:(j + 1) * E]
         for player, by_label in g.latency.items():
             for label, lat in by_label.items():
                 lat_b[player].setdefault(label, Latency()).extend(lat)
+        for player, by_label in g.shield_added.items():
+            for label, lat in by_label.items():
+                add_b[player].setdefault(label, Latency()).extend(lat)
     lat_1: dict[str, dict[str, Latency]] = {"pursuer": {}, "evader": {}}
+    add_1: dict[str, dict[str, Latency]] = {"pursuer": {}, "evader": {}}
     if cfg.latency.decisions > 0:
         for player in ("pursuer", "evader"):
             for name in lat_b[player]:
-                lat_1[player][name] = batch1_latency(cfg, scen, entries[player][name.split(" + ")[0]])
-    return Played(TensorDict(data, batch_size=[P, E]), lat_b, lat_1, groups, time.perf_counter() - t0)
+                entry = entries[player][name.split(" + ")[0]]
+                strat = entry.make(cfg)
+                lat_1[player][name] = batch1_latency(cfg, scen, entry, strat)
+                if name in add_b[player]:
+                    add_1[player][name] = strat.added
+    return Played(TensorDict(data, batch_size=[P, E]), lat_b, lat_1, groups, time.perf_counter() - t0,
+                  shield_added_batched=add_b, shield_added_batch1=add_1)

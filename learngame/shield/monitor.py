@@ -52,14 +52,22 @@ class ConstraintMonitor:
             self.nominal_last = self.nominal_last.index_copy(0, rows, c)
 
 
-def collision_causes(outcome: Tensor, monitor: ConstraintMonitor) -> TensorDict:
+def collision_causes(outcome: Tensor, monitor: ConstraintMonitor | None = None, *, nominal_last: Tensor | None = None,
+                     nominal_min: Tensor | None = None) -> TensorDict:
     """Per episode ``[B]`` booleans: ``pursuer_collision`` split into ``nominal_constraint`` and ``rho_mismatch``
-    (module docstring), and ``nominal_violation``: his nominal constraint broken at any sample of the game."""
-    pc = outcome.to(monitor.nominal_last.device) == Outcome.pursuer_collision
-    inside = monitor.nominal_last < 0
+    (module docstring), and ``nominal_violation``: his nominal constraint broken at any sample of the game.
+
+    From a ``monitor`` or from its two per-episode values (``nominal_last``, ``nominal_min``, as the evaluation
+    harness keeps them: ``clear_p_nominal_end`` / ``clear_p_nominal``)."""
+    if monitor is not None:
+        nominal_last, nominal_min = monitor.nominal_last, monitor.nominal_min
+    if nominal_last is None or nominal_min is None:
+        raise ValueError("collision_causes: needs a monitor or both nominal_last and nominal_min")
+    pc = outcome.to(nominal_last.device) == Outcome.pursuer_collision
+    inside = nominal_last < 0
     return TensorDict({
         "pursuer_collision": pc,
         "nominal_constraint": pc & inside,
         "rho_mismatch": pc & ~inside,
-        "nominal_violation": monitor.nominal_min < 0,
+        "nominal_violation": nominal_min < 0,
     }, batch_size=outcome.shape)

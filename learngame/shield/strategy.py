@@ -19,6 +19,7 @@ unshielded ``proposal`` and the ``intervened`` / ``reason`` / ``fallback`` codes
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,6 +32,7 @@ from learngame.config import ConfigError, ScenarioConfig
 from learngame.game.referee import SPEED_RTOL, ActionError, check_strategy_action, strategy_label
 from learngame.game.sensitivity import RELEVANCE_FUNCTIONS
 from learngame.info import PURSUER_KEYS
+from learngame.rollout import Latency, _sync
 from learngame.shield.geometry import (
     EDGE,
     PROJECT,
@@ -260,6 +262,9 @@ class ShieldedStrategy(Strategy):
         self.inner, self.settings, self.expert = inner, settings, expert
         self.relevance = settings.relevance or relevance
         self.log = InterventionLog(settings.log)
+        self.added = Latency()
+        """The shield's own time per call (``rows``, ``seconds``): the call minus the wrapped strategy's proposal
+        (with ``fallback: rhc`` the expert's time counts as the shield's). The evaluation's "latency added"."""
         self._prev: Tensor | None = None  # executed command per row, for an inner policy with memory
 
     # -- memory ----------------------------------------------------------------------------------------
@@ -353,7 +358,11 @@ class ShieldedStrategy(Strategy):
             extra = d.keys() - _PURSUER_KEYS
             if extra:
                 raise ValueError(f"shielded pursuer: information set holds keys outside I_P: {sorted(extra)}")
+        dev = info["x_p"].device
+        t0 = time.perf_counter()
         inner_out = self._propose(info, rows)
+        _sync(dev)
+        t_inner = time.perf_counter() - t0
         raw = inner_out["action"]
         like = d["x_p"]
         cols = None
@@ -390,6 +399,8 @@ class ShieldedStrategy(Strategy):
             idx = torch.arange(info.batch_size[0], device=dev) if rows is None else rows.to(dev)
             self._prev = self._prev.index_copy(0, idx, out["action"].detach().to(self._prev))
         self._record(d, rows, out, cols)
+        _sync(dev)
+        self.added.add(info.batch_size[0], time.perf_counter() - t0 - t_inner)
         return out
 
     def _expert_fallback(self, info: TensorDict, rows: Tensor | None, out: dict[str, Tensor]) -> None:
