@@ -63,6 +63,11 @@ pursuers:
   - {name: fine-tuned P (Q=0.5), strategy: "checkpoint:checkpoints/pursuer_risk_finetuned.pt", Q: 0.5}
   - {name: fine-tuned P (Q=1), strategy: "checkpoint:checkpoints/pursuer_risk_finetuned.pt", Q: 1.0}
   - {name: fine-tuned P (Q=2.5), strategy: "checkpoint:checkpoints/pursuer_risk_finetuned.pt", Q: 2.5}
+  # behind the safety shield (docs/shield.md): his NOMINAL obstacle over a 10-step look-ahead, nearest safe heading
+  - {name: shielded learned P (DAgger), strategy: "shielded:checkpoint:checkpoints/pursuer_risk_dagger.pt",
+     settings: {lookahead: 10, margin: 0.02, fallback: project}}
+  - {name: shielded learned P (fine-tuned), strategy: "shielded:checkpoint:checkpoints/pursuer_risk_finetuned.pt",
+     settings: {lookahead: 10, margin: 0.02, fallback: project}}
 evaders:
   - {name: E_o, strategy: rhc}
   - {name: E_d, strategy: deceptive}           # alpha_o = 0, alpha_d = 1 (the paper's)
@@ -72,6 +77,11 @@ evaders:
   - {name: learned E_d (BC), strategy: "checkpoint:checkpoints/evader_ed_bc.pt"}
   - {name: learned E_d (fine-tuned), strategy: "checkpoint:checkpoints/evader_ed_finetuned.pt"}
   - {name: flee, strategy: flee}
+  # behind the safety shield: the TRUE obstacle she sees, 10-step look-ahead, nearest safe heading
+  - {name: shielded learned E_d (DAgger), strategy: "shielded:checkpoint:checkpoints/evader_ed_dagger.pt",
+     settings: {lookahead: 10, margin: 0.02, fallback: project}}
+  - {name: shielded learned E_d (fine-tuned), strategy: "shielded:checkpoint:checkpoints/evader_ed_finetuned.pt",
+     settings: {lookahead: 10, margin: 0.02, fallback: project}}
 blocks:
   # the cross-play matrix: the main pursuers against the experts and the shipped evaders
   - name: main
@@ -91,6 +101,16 @@ blocks:
   - name: information
     pursuers: [oracle P_r, oracle P_o, oracle learned P, oracle learned P (Q=0), informed pure pursuit]
     evaders: [E_o, E_d, learned E_o (DAgger), learned E_d (DAgger), learned E_d (fine-tuned)]
+  # the safety shield (issue 20): each shielded policy against the main block's opponents of its unshielded twin
+  # (which plays them in the main block). 16 pairings; 4 of them against an expert (E_o, P_r) -- not against
+  # E_d, the costliest expert (the learned E_d evaders are the deceptive opponents here). configs/eval/shield.yaml
+  # plays these blocks alone.
+  - name: shielded pursuers
+    pursuers: [shielded learned P (DAgger), shielded learned P (fine-tuned)]
+    evaders: [E_o, learned E_o (DAgger), learned E_d (DAgger), learned E_d (fine-tuned)]
+  - name: shielded evaders
+    pursuers: [P_r, learned P (DAgger), learned P (fine-tuned), pure pursuit]
+    evaders: [shielded learned E_d (DAgger), shielded learned E_d (fine-tuned)]
 comparisons:
   # ---- confirmatory: the report's family (Holm over all of them; one line each in docs/claims.md) ----
   - {player: pursuer, a: learned P (fine-tuned), b: P_r (margin 0.15), family: confirmatory, opponents: [E_o],
@@ -130,6 +150,17 @@ comparisons:
      claim: "the fine-tuned E_d deceives as much as her expert (equivalence within 5 pp)"}
   - {player: evader, a: learned E_o (DAgger), b: E_o, family: confirmatory, opponents: [P_r], outcomes: [capture],
      claim: "the distilled E_o against her expert"}
+  # the safety shield on the deployed (fine-tuned) policies: what it changes, and that it costs no capture rate
+  - {player: pursuer, a: shielded learned P (fine-tuned), b: learned P (fine-tuned), family: confirmatory,
+     opponents: [E_o], outcomes: [pursuer_collision], claim: "the shield on the fine-tuned pursuer: his collisions"}
+  - {player: pursuer, a: shielded learned P (fine-tuned), b: learned P (fine-tuned), family: confirmatory,
+     opponents: [E_o], outcomes: [capture], equivalence_margin: 0.05,
+     claim: "the shield costs the fine-tuned pursuer no capture rate (equivalence within 5 pp)"}
+  - {player: evader, a: shielded learned E_d (fine-tuned), b: learned E_d (fine-tuned), family: confirmatory,
+     opponents: [P_r], outcomes: [evader_collision], claim: "the shield on the fine-tuned E_d: her own collisions"}
+  - {player: evader, a: shielded learned E_d (fine-tuned), b: learned E_d (fine-tuned), family: confirmatory,
+     opponents: [P_r], outcomes: [capture], equivalence_margin: 0.05,
+     claim: "the shield costs the fine-tuned E_d no capture rate (equivalence within 5 pp)"}
   # ---- exploratory ----
   - {player: pursuer, a: learned P (DAgger), b: P_r}
   - {player: pursuer, a: learned P (BC), b: P_r}
@@ -161,6 +192,16 @@ information:
   - [pure pursuit, informed pure pursuit]
   - [P_r, oracle P_o]
   - [learned P (DAgger), oracle learned P (Q=0)]
+# the safety shield section: every opponent both play; the bounds (0 observed, 95% upper bound) in docs/claims.md
+shield:
+  - {player: evader, shielded: shielded learned E_d (DAgger), base: learned E_d (DAgger), expert: E_d,
+     claim_opponents: [P_r], claim: "the shield keeps the distilled E_d out of the obstacle she sees"}
+  - {player: evader, shielded: shielded learned E_d (fine-tuned), base: learned E_d (fine-tuned), expert: E_d,
+     claim_opponents: [P_r], claim: "the shield keeps the fine-tuned E_d out of the obstacle she sees"}
+  - {player: pursuer, shielded: shielded learned P (DAgger), base: learned P (DAgger), expert: P_r,
+     claim_opponents: [E_o], claim: "no nominal-constraint collision of the shielded distilled pursuer"}
+  - {player: pursuer, shielded: shielded learned P (fine-tuned), base: learned P (fine-tuned), expert: P_r,
+     claim_opponents: [E_o], claim: "no nominal-constraint collision of the shielded fine-tuned pursuer"}
 include_docs: [docs/expert_stalls.md]
 latency: {decisions: 20}
 gallery: {pairs: 3, panels: 3}
