@@ -310,7 +310,7 @@ def markdown(result, figs: dict[str, Any], command: str, fig_prefix: str = "") -
         out.append(_table(["pursuer", "informed", "evader", "capture", "capture gain [95%]", "McNemar p", "P collision",
                            "P collision change [95%]", "McNemar p", "median capture time (s)"], rows))
         out.append("")
-    out += SR.section(result, _table)
+    out += SR.section(result, _table, f"{fig_prefix}{figs['shield']}" if "shield" in figs else None)
     fams = F.tradeoff_families(result)
     if fams:
         out += ["## Risk / performance trade-off over Q", ""]
@@ -436,6 +436,9 @@ def write_run(result, out: str | Path, doc: str | Path | None = None, argv: list
         t = F.tradeoff(result, run.path("figures/tradeoff.png"))
         if t is not None:
             figs["tradeoff"] = t
+        sh = SR.figure(result, run.path("figures/shield.png"))
+        if sh is not None:
+            figs["shield"] = sh
         lat = F.latency_bars(result, run.path("figures/latency.png"))
         if lat is not None:
             figs["latency"] = lat

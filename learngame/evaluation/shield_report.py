@@ -327,6 +327,42 @@ def claim_cells(c: dict[str, Any], pp) -> dict[str, str]:
             "pairs": f"{c['k']} of {c['n']} games", "p": "n/a", "p_holm": "n/a", "agreement": "n/a"}
 
 
+def figure(result, path) -> Any:
+    """Own collisions, capture and intervention rate of every shield row (95% intervals), one column per player;
+    ``None`` without shield rows."""
+    from learngame.plots import _new_figure, _save
+
+    players = [p for p in ("evader", "pursuer") if any(r["player"] == p for r in result.shield)]
+    if not players:
+        return None
+    n = max(sum(r["player"] == p for r in result.shield) for p in players)
+    fig = _new_figure(max(6.0, 0.55 * n + 2.5) * len(players), 9.0, layout="constrained")
+    axes = fig.subplots(3, len(players), squeeze=False)
+    for col, player in enumerate(players):
+        rows = [r for r in result.shield if r["player"] == player]
+        x = np.arange(len(rows))
+        labels = [f"{r['shielded'].removeprefix('shielded ')}\nvs {r['opponent']}" for r in rows]
+        own = "her own collisions" if player == "evader" else "his collisions (all causes)"
+        for ax, key, title in ((axes[0, col], "own_collision", own), (axes[1, col], "capture", "capture")):
+            for off, tag, color, lab in ((-0.2, "base", "0.65", "unshielded"), (0.2, "shielded", "C0", "shielded")):
+                v = np.array([r[f"{key}_{tag}_rate"] for r in rows])
+                err = [v - np.array([r[f"{key}_{tag}_lo"] for r in rows]), np.array([r[f"{key}_{tag}_hi"] for r in rows]) - v]
+                ax.bar(x + off, v, 0.4, color=color, label=lab, yerr=err, capsize=2, error_kw={"lw": 0.8})
+            ax.set_title(f"shielded {player}s: {title}")
+        ax = axes[2, col]
+        v = np.array([r["intervention_rate"] for r in rows])
+        err = [v - np.array([r["intervention_lo"] for r in rows]), np.array([r["intervention_hi"] for r in rows]) - v]
+        ax.bar(x, v, 0.5, color="C1", yerr=err, capsize=2, error_kw={"lw": 0.8})
+        ax.set_title(f"shielded {player}s: decisions the shield replaced")
+        for a in axes[:, col]:
+            a.set_xticks(x, labels if a is ax else [""] * len(rows), rotation=35, ha="right", fontsize=7)
+            a.set_ylabel("rate (95% interval)")
+            a.set_ylim(0, None)
+            a.grid(True, axis="y", lw=0.3, alpha=0.5)
+        axes[0, col].legend(fontsize=8, frameon=False)
+    return _save(fig, path)
+
+
 # ======================================================================================================
 # The report section
 # ======================================================================================================
@@ -362,8 +398,9 @@ def _us(r: dict, prefix: str) -> str:
     return f"{med:.3g}{ci} / {p95:.3g}"
 
 
-def section(result, table) -> list[str]:
-    """The report's *Safety shield* lines (``table``: the report's markdown table writer); none without pairs."""
+def section(result, table, image: str | None = None) -> list[str]:
+    """The report's *Safety shield* lines (``table``: the report's markdown table writer; ``image``: the path of
+    :func:`figure` relative to the report); none without pairs."""
     rows = result.shield
     if not rows:
         return []
@@ -383,6 +420,8 @@ def section(result, table) -> list[str]:
            "kept the margin over the look-ahead (the max-min-clearance heading was played); **check broken**: a "
            "played command that broke the look-ahead check although a safe heading existed (the shield's guarantee; "
            "expected 0). *Claims*: the rows of the claims table on this pair and opponent.", ""]
+    if image:
+        out += [f"![shield]({image})", ""]
     for player in ("evader", "pursuer"):
         sub = [r for r in rows if r["player"] == player]
         if not sub:
