@@ -164,10 +164,6 @@ class Entry:
         return self.config.informed
 
     @property
-    def kind(self) -> str:
-        return "checkpoint" if self.spec.startswith("checkpoint:") else self.spec
-
-    @property
     def cost(self) -> float:
         """Rough relative cost per decision (for splitting work over workers); a shielded entry costs its wrapped
         strategy's plus its RHC fallback's share (:func:`learngame.evaluation.shield_report.shielded_cost`)."""
@@ -559,8 +555,10 @@ def play_suite(
             data["outcome"][pi], data["t_end"][pi], data["steps"][pi] = fin["outcome"], fin["t"], fin["step"]
             data["clear_p"][pi], data["clear_e"][pi] = fin["clear_p"], fin["clear_e"]
             data["risk"][pi] = g.risk[j * E:(j + 1) * E]
-            for k, v in g.extra.items():
-                data.setdefault(k, torch.zeros(P, E, dtype=v.dtype))[pi] = v[j * E:(j + 1) * E]
+            for k, v in g.extra.items():  # the shield's per-episode values
+                if k not in data:
+                    data[k] = torch.zeros(P, E, dtype=v.dtype)
+                data[k][pi] = v[j * E:(j + 1) * E]
         for player, by_label in g.latency.items():
             for label, lat in by_label.items():
                 lat_b[player].setdefault(label, Latency()).extend(lat)
