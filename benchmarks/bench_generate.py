@@ -82,11 +82,16 @@ def run_worker(root: Path, batch: int, overrides: list[str]) -> dict:
     return res
 
 
+def _short_head(root: Path) -> str:
+    return subprocess.run(["git", "-C", str(root), "rev-parse", "--short=10", "HEAD"], capture_output=True,
+                          text=True).stdout.strip()
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--batch-size", type=int, default=16, help="episodes stepped together (= episodes, one chunk)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], help="generate.yaml override key=value")
-    ap.add_argument("--against", default=None, help="another git commit/branch to measure in the same run")
+    ap.add_argument("--against", default=None, help="another git commit/branch (or an existing checkout's folder) to measure in the same run")
     ap.add_argument("--reps", type=int, default=1, help="interleaved repetitions per tree")
     ap.add_argument("--worker", type=Path, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--out-json", type=Path, default=None, help=argparse.SUPPRESS)
@@ -99,7 +104,9 @@ def main(argv: list[str] | None = None) -> int:
 
     trees = {"current": REPO}
     wt = None
-    if args.against:
+    if args.against and Path(args.against).is_dir():  # an existing checkout (its numba cache is kept)
+        trees[f"{Path(args.against).name}@{_short_head(Path(args.against))}"] = Path(args.against).resolve()
+    elif args.against:
         wt = Path(tempfile.mkdtemp(prefix="bench-generate-")) / "tree"
         subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(wt), args.against], check=True,
                        capture_output=True)

@@ -24,12 +24,22 @@ Sections (each prints JSON rows as it goes; markdown tables at the end):
                E_d) at N = 5 and 10: torch ``solve_multistart`` from the expert's starts vs the peers from the
                same starts vs the reference best (SLSQP from 32 starts, 500 iterations, + IPOPT). Instances
                where torch is worse by > 1e-3 are saved with ``--save-fixtures DIR``.
+``against``    (``--against COMMIT``) the expert of this checkout against the expert of another commit, same
+               run: the same ``--peer-sample`` held-out decisions per game (saved once, loaded by both), each
+               tree in its own worker subprocess (``git worktree add`` of COMMIT first on ``PYTHONPATH``;
+               only ``learngame`` is imported there), alternating ``--reps`` times; B = 1 decisions one by one
+               and one batch of B = 64. Ratio = the other tree's time per decision / this tree's (> 1: this
+               tree faster), paired over instances (B = 1) or repetitions (B = 64), 95% bootstrap interval.
+
+``--tie-tol`` sets the expert's and the peers' Gauss-Seidel tie tolerance (``RHCSettings.tie_tol``; 0 is the
+rule before issue 22) in the ``speed`` and ``agreement`` sections.
 
 Instances (``benchmarks/peers/instances.py``): configs/generate.yaml's scenario distribution, a third each
 of generic states, states near the obstacle (clearance < 0.5) and near capture range.
 
     python benchmarks/bench_rhc.py --quick
     python benchmarks/bench_rhc.py --sizes 1 64 1024 4096 --reps 3 --peer-sample 36 --instances 200 --inner 100
+    python benchmarks/bench_rhc.py --sections against --against 5147813 --reps 3 --peer-sample 48
 """
 
 from __future__ import annotations
@@ -43,14 +53,62 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
 import platform  # noqa: E402
+import shutil  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _time_worker(inst_dir: Path, games: list[str], N: int, out_json: Path) -> None:
+    """Time this tree's expert (``learngame`` from ``PYTHONPATH``; nothing else of the checkout is imported) on
+    the saved instances: per-instance seconds at B = 1 and the per-decision seconds of one B = 64 batch."""
+    from tensordict import TensorDict
+
+    import learngame
+    from learngame.experts.gauss_seidel import GSOptions, solve_deceptive, solve_game
+
+    torch.set_num_threads(1)
+    res = {"learngame_file": learngame.__file__}
+    for game in games:
+        with np.load(inst_dir / f"{game}.npz") as z:
+            info = {k[5:]: torch.as_tensor(z[k]) for k in z.files if k.startswith("info_")}
+        info = {k: v if v.dtype == torch.bool else v.to(torch.float64) for k, v in info.items()}
+        M = info["x_p"].shape[0]
+        td = TensorDict(info, batch_size=[M])
+        opts = GSOptions(N=N, n_starts=9) if game == "E_d" else GSOptions(N=N)
+
+        def decide(x, game=game, opts=opts):
+            if game == "E_d":
+                return solve_deceptive(x, opts, 0.0, 1.0)
+            return solve_game(x, opts, "pursuer" if game == "P_r" else "evader")
+
+        decide(td[-1:])  # warm-up (numba load) on the spare last instance
+        t1 = []
+        for i in range(M - 1):
+            t0 = time.perf_counter()
+            decide(td[i: i + 1])
+            t1.append(time.perf_counter() - t0)
+        B = min(64, M - 1)
+        t0 = time.perf_counter()
+        decide(td[:B])
+        res[game] = {"b1": t1, "b64": (time.perf_counter() - t0) / B}
+    out_json.write_text(json.dumps(res))
+
+
+if __name__ == "__main__" and "--time-worker" in sys.argv:
+    _a = sys.argv
+    _time_worker(Path(_a[_a.index("--time-worker") + 1]), _a[_a.index("--games") + 1].split(","),
+                 int(_a[_a.index("--N") + 1]), Path(_a[_a.index("--out-json") + 1]))
+    sys.exit(0)
+
+sys.path.insert(0, str(REPO))
 
 from benchmarks.peers import adapter  # noqa: E402
 from benchmarks.peers.casadi_ipopt import IpoptInner, available  # noqa: E402
@@ -79,10 +137,15 @@ def emit(row: dict) -> dict:
     return row
 
 
+TIE_TOL: float | None = None
+"""``--tie-tol``: the Gauss-Seidel tie tolerance of the expert and the peers (``None``: the default)."""
+
+
 def game_options(game: str, N: int) -> PeerOptions:
     """The expert's defaults for ``game`` (E_d: the deceptive expert's start fan)."""
     spec = "deceptive" if game == "E_d" else "rhc"
-    return adapter.peer_options(adapter.expert_settings(spec, {"N": N}, "pursuer" if game == "P_r" else "evader"))
+    st = {"N": N} if TIE_TOL is None else {"N": N, "tie_tol": TIE_TOL}
+    return adapter.peer_options(adapter.expert_settings(spec, st, "pursuer" if game == "P_r" else "evader"))
 
 
 def peer_decide(game: str, row: dict, opts: PeerOptions, inner):
@@ -357,6 +420,57 @@ def bench_inner(game: str, M: int, N: int, seed: int, peers: dict, fixtures: Pat
 
 
 # ------------------------------------------------------------------------------------------------
+# against: this checkout's expert vs another commit's, same run
+# ------------------------------------------------------------------------------------------------
+
+
+def bench_against(commit: str, games: list[str], n: int, reps: int, N: int, seed: int) -> list[dict]:
+    from benchmarks.peers.stats import paired_log_ratio_ci
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench-rhc-"))
+    existing = Path(commit).is_dir()  # an existing checkout (its numba cache is kept)
+    wt = Path(commit).resolve() if existing else tmp / "tree"
+    if not existing:
+        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(wt), commit], check=True,
+                       capture_output=True)
+    sha = subprocess.run(["git", "-C", str(wt), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    other = f"{wt.name if existing else commit}@{sha[:10]}"
+    try:
+        inst = tmp / "instances"
+        inst.mkdir()
+        for g in games:
+            sample_states(g, n + 1, N, seed).save(inst / f"{g}.npz")
+        trees = {"current": REPO, other: wt}
+        runs: dict[str, list[dict]] = {k: [] for k in trees}
+        for r in range(reps):
+            for name, root in trees.items():
+                out = tmp / f"{r}_{len(runs[name])}_{name[:7]}.json"
+                env = dict(os.environ, PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+                subprocess.run([sys.executable, str(Path(__file__).resolve()), "--time-worker", str(inst), "--games",
+                                ",".join(games), "--N", str(N), "--out-json", str(out)], env=env, check=True, cwd=tmp)
+                res = json.loads(out.read_text())
+                if not Path(res["learngame_file"]).resolve().is_relative_to(root.resolve()):
+                    raise RuntimeError(f"worker for {root} imported learngame from {res['learngame_file']}")
+                runs[name].append(res)
+                emit({"section": "against", "tree": name, "rep": r,
+                      **{g: {"b1_mean_s": float(np.mean(res[g]["b1"])), "b64_s": res[g]["b64"]} for g in games}})
+    finally:
+        if not existing:
+            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(wt)], capture_output=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+    rows = []
+    for g in games:
+        cur = np.mean([r[g]["b1"] for r in runs["current"]], 0)  # per instance, mean over repetitions
+        oth = np.mean([r[g]["b1"] for r in runs[other]], 0)
+        rows.append(emit({
+            "section": "against", "game": g, "N": N, "other": other, "instances": n, "reps": reps,
+            "current_decisions_per_s_b1": rate_ci(cur), "other_decisions_per_s_b1": rate_ci(oth),
+            "ratio_b1": ratio_ci(oth, cur, paired=True),
+            "current_decisions_per_s_b64": rate_ci([r[g]["b64"] for r in runs["current"]]),
+            "other_decisions_per_s_b64": rate_ci([r[g]["b64"] for r in runs[other]]),
+            "ratio_b64": paired_log_ratio_ci([r[g]["b64"] for r in runs[other]], [r[g]["b64"] for r in runs["current"]]),
+        }))
+    return rows
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -369,12 +483,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--instances", type=int, default=None, help="decisions per game scored by game value (0 = skip)")
     ap.add_argument("--inner", type=int, default=None, help="inner instances per game and N (0 = skip)")
     ap.add_argument("--inner-N", type=int, nargs="*", default=[5, 10])
+    ap.add_argument("--inner-games", nargs="*", default=list(INNER_GAMES), choices=INNER_GAMES)
     ap.add_argument("--sections", nargs="*", default=["speed", "agreement", "inner"])
     ap.add_argument("--N", type=int, default=10, help="horizon of the speed and agreement sections")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--save-fixtures", type=Path, default=None)
     ap.add_argument("--progress", action="store_true")
+    ap.add_argument("--against", default=None, help="another commit (or an existing checkout's folder) for the 'against' section")
+    ap.add_argument("--tie-tol", type=float, default=None, help="Gauss-Seidel tie tolerance (speed, agreement)")
     args = ap.parse_args(argv)
+    global TIE_TOL
+    TIE_TOL = args.tie_tol
     torch.set_num_threads(1)
     q = args.quick
     sizes = args.sizes or ([1, 8] if q else [1, 64, 1024, 4096])
@@ -389,7 +508,7 @@ def main(argv: list[str] | None = None) -> int:
             "casadi": available() and __import__("casadi").__version__, "argv": sys.argv[1:],
             "load_avg": os.getloadavg()}
     emit({"meta": meta})
-    peers = make_peers()
+    peers = make_peers() if set(args.sections) - {"against"} else {}
     speed, agree, inner = [], [], []
     if "speed" in args.sections:
         for g in args.games:
@@ -400,9 +519,21 @@ def main(argv: list[str] | None = None) -> int:
                                          args.save_fixtures))
     if "inner" in args.sections and n_inner > 0:
         for N in args.inner_N:
-            for g in INNER_GAMES:
+            for g in args.inner_games:
                 inner.append(bench_inner(g, n_inner, N, args.seed + 2000, peers, args.save_fixtures, args.progress))
+    against = []
+    if "against" in args.sections:
+        if not args.against:
+            raise SystemExit("bench_rhc: the 'against' section needs --against COMMIT")
+        against = bench_against(args.against, args.games, n_peer, reps, args.N, args.seed + 3000)
     names = list(peers)
+    if against:
+        print(f"\n| game | B | current dec/s | {against[0]['other']} dec/s | current / other (time ratio) |")
+        print("|---|---|---|---|---|")
+        for r in against:
+            for B in ("b1", "b64"):
+                print(f"| {r['game']} | {B[1:]} | {fmt(r['current_decisions_per_s_' + B])} | "
+                      f"{fmt(r['other_decisions_per_s_' + B])} | {fmt(r['ratio_' + B])}x |")
     if speed:
         print("\n| game | B | torch dec/s | " + " | ".join(f"{k} dec/s | torch / {k}" for k in names) + " |")
         print("|---|---|---|" + "---|---|" * len(names))

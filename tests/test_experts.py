@@ -38,10 +38,11 @@ def _autograd_derivs(fun, theta):
     return f.detach(), g.detach(), H.detach()
 
 
-@pytest.mark.parametrize("game", ["P_r_cartesian", "P_r_polar", "E_o", "E_d"])
-def test_closed_form_derivatives_match_autograd_of_game_functions(game):
+@pytest.mark.parametrize("game,objective", [("P_r_cartesian", "paper"), ("P_r_polar", "paper"), ("E_o", "paper"),
+                                            ("E_d", "paper"), ("P_r_cartesian", "capture"), ("E_o", "capture")])
+def test_closed_form_derivatives_match_autograd_of_game_functions(game, objective):
     """Heading gradient/Hessian (closed form) == autograd of the exact objective (rhc_risk, rollouts)."""
-    prob, base = random_inner_problems(game, 12, N=6, seed=5)
+    prob, base = random_inner_problems(game, 12, N=6, seed=5, objective=objective)
     prob.smooth = torch.zeros(12, dtype=D)
     if game == "E_d":
         prob.alpha_o = torch.rand(12, dtype=D)

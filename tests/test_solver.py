@@ -4,6 +4,8 @@ honest diagnostics, the compilable iteration, and Gauss-Seidel's choice of the b
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -44,12 +46,17 @@ def test_modified_newton_is_newton_on_positive_definite_and_descends_with_negati
     torch.testing.assert_close(torch.linalg.vector_norm(ncv, dim=-1), torch.ones(64, dtype=D))
 
 
-@pytest.mark.parametrize("game", GAMES)
-def test_numba_kernels_equal_the_torch_problem_functions(game):
+CAPTURE = ("P_r_cartesian", "E_o")
+"""Games also checked with the capture-aware payoff (``objective: capture``)."""
+KERNEL_CASES = [(g, "paper") for g in GAMES] + [(g, "capture") for g in CAPTURE]
+
+
+@pytest.mark.parametrize("game,objective", KERNEL_CASES)
+def test_numba_kernels_equal_the_torch_problem_functions(game, objective):
     """Objective, gradient, Hessian and the modified Newton step of the numba backend == the torch closed
     forms (which tests/test_experts.py checks against autograd of learngame.game)."""
     M, N = 16, 7
-    prob, base = random_inner_problems(game, M, N=N, seed=3)
+    prob, base = random_inner_problems(game, M, N=N, seed=3, objective=objective)
     prob.smooth = torch.full((M,), 1e-3, dtype=D)
     if game == "E_d":
         prob.alpha_o = torch.rand(M, generator=torch.Generator().manual_seed(1), dtype=D)
@@ -65,10 +72,10 @@ def test_numba_kernels_equal_the_torch_problem_functions(game):
     alv, GX, HX, _ = _al_terms(T, prob.positions(theta), lam, mu, prob.r2)
     f, grad, hess = derivs(prob.spec, T, theta, GX, HX)
     step, ncv = modified_newton(grad, hess)
-    data, r2 = numba_rows(prob)
+    data = numba_rows(prob)
     out = [np.zeros(M), np.zeros((M, N)), np.zeros((M, N, N)), np.zeros((M, N)), np.zeros((M, N))]
-    ck.derivs_rows(ck.KIND_CODES[prob.kind], prob.spec.risk, ck.RELEVANCE_CODES[prob.relevance_name], *data,
-                   prob.smooth.numpy(), prob.pp_smooth.numpy(), r2, lam.numpy(), mu.numpy(), theta.numpy(), *out)
+    ck.derivs_rows(ck.KIND_CODES[prob.kind], prob.spec.risk, ck.RELEVANCE_CODES[prob.relevance_name], data,
+                   prob.smooth.numpy(), prob.pp_smooth.numpy(), data.r2, lam.numpy(), mu.numpy(), theta.numpy(), *out)
     L, gr, he, st, nc = (torch.from_numpy(x) for x in out)
     torch.testing.assert_close(L, f + alv, rtol=1e-12, atol=1e-12)
     torch.testing.assert_close(gr, grad, rtol=1e-10, atol=1e-10)
@@ -78,18 +85,17 @@ def test_numba_kernels_equal_the_torch_problem_functions(game):
     # exact objective and violation
     ex, sm, vi, kink, chase = (np.zeros(M) for _ in range(5))
     ck._evaluate_rows(ck.KIND_CODES[prob.kind], prob.spec.risk, ck.RELEVANCE_CODES[prob.relevance_name], np.arange(M),
-                      *data,
-                      prob.smooth.numpy(), prob.pp_smooth.numpy(), r2, theta.numpy(), ex, sm, vi, kink, chase)
+                      data, prob.smooth.numpy(), prob.pp_smooth.numpy(), theta.numpy(), ex, sm, vi, kink, chase)
     torch.testing.assert_close(torch.from_numpy(ex), prob.objective(theta), rtol=1e-12, atol=1e-12)
     torch.testing.assert_close(torch.from_numpy(sm), prob.value(theta) * (1.0 if game.startswith("P") else 1.0),
                                rtol=1e-12, atol=1e-12)
     torch.testing.assert_close(torch.from_numpy(kink), prob.kink_distance(theta), rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.parametrize("game", GAMES)
-def test_numba_and_torch_backends_find_the_same_solutions(game):
+@pytest.mark.parametrize("game,objective", KERNEL_CASES)
+def test_numba_and_torch_backends_find_the_same_solutions(game, objective):
     """The same algorithm: the same optima (up to rounding) and nearly the same iteration counts."""
-    prob, base = random_inner_problems(game, 24, N=8, seed=21)
+    prob, base = random_inner_problems(game, 24, N=8, seed=21, objective=objective)
     starts = _starts(game, prob, base)
     rt, ft = solve_multistart(prob, starts, TORCH)
     rn, fn = solve_multistart(prob, starts, NUMBA)
@@ -204,3 +210,22 @@ def test_gauss_seidel_on_numba_equals_the_torch_loop(game, deciding):
         assert bool((a.sweeps == b.sweeps)[same].all()) and bool((a.chosen_sweep == b.chosen_sweep)[same].all())
         torch.testing.assert_close(a.value[same], b.value[same], rtol=1e-9, atol=1e-9)
         assert bool((a.feasible == b.feasible).all())
+
+
+def test_both_backends_reproduce_the_stored_parity_set():
+    """The parity contract (``tests/fixtures/parity.py``): on a stored set over all five inner games and the
+    Gauss-Seidel loop (P_o, P_r Cartesian and polar, E_o; cold and warm) and E_d, the numba backend reproduces the
+    stored decisions and the torch backend makes the same ones: equal values everywhere, and equal plans except
+    where the optimum is a continuum of equal-value plans (E_d's pure deception; P_o's reachable targets)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from tests.fixtures import parity
+
+    stored = parity.load()
+    assert max(parity.compare(parity.compute("numba"), stored).values()) <= 1e-9
+    torch_now = parity.compute("torch")
+    diff = parity.compare(torch_now, stored)
+    for key, d in diff.items():
+        if key.endswith(("_objective", "_value")):
+            assert d <= 1e-7, (key, d)
+        elif "theta" in key and "E_d" not in key and not key.startswith("inner_P_o"):
+            assert d <= 1e-5, (key, d)

@@ -52,10 +52,12 @@ def expert_settings(spec: str, settings: dict[str, Any] | None = None, player: s
 
 def peer_options(s: RHCSettings, relevance: str = "logistic", viol_tol: float | None = None) -> PeerOptions:
     """The peers' options equal to what the expert builds from ``s`` (``_RHCBase.__init__``)."""
+    if s.objective != "paper":
+        raise ValueError(f"the peers implement the paper's payoff only, not objective={s.objective!r}")
     vt = GSOptions().viol_tol if viol_tol is None else viol_tol
     return PeerOptions(N=s.N, tol=s.tol, max_sweeps=s.max_sweeps, n_starts=s.n_starts, margin=s.margin,
                        safe_segments=s.safe_segments, relevance=s.relevance or relevance, risk_time=s.risk_time,
-                       viol_tol=vt)
+                       viol_tol=vt, tie_tol=s.tie_tol)
 
 
 def gs_options(p: PeerOptions, max_iter: int | None = None) -> Any:

@@ -10,7 +10,8 @@ obstacle within 0.25, or a warm solve that ends infeasible or unconverged), the 
 (the previous plan, plus three on both sides where it leans on the obstacle), the
 same stopping test (Frobenius norm of both velocity-sequence changes <= tol from sweep 2, a 2-cycle stops
 unconverged, ``max_sweeps`` cap), the same answer (the best visited iterate by the game's own value: the
-pursuer's ``J(u_j, v_j) + R(u_j)``, the evader's ``J(BR_P(v_j), v_j)``) and the same reporting (exact
+pursuer's ``J(u_j, v_j) + R(u_j)``, the evader's ``J(BR_P(v_j), v_j)``; values within ``tie_tol`` tie and go
+to the pair closer on average over the horizon, farther for the evader) and the same reporting (exact
 objective of the deciding player, violation against ``r_o^2``).
 """
 
@@ -158,7 +159,16 @@ def game_decision(info: dict, opts: PeerOptions, deciding: str, inner, warm_p: n
         visited.append((-float(np.linalg.norm(gap)), last_e, th_pn, th_e))
     feas = [v[1] <= opts.viol_tol for v in visited]
     cand = [i for i in range(len(visited)) if feas[i]] or list(range(len(visited)))
-    key = (lambda i: (visited[i][0], -i)) if any(feas) else (lambda i: (visited[i][1], -i))
+    if any(feas) and opts.tie_tol > 0:  # equal values: the running-gap key (gauss_seidel._History.best)
+        low = min(visited[i][0] for i in cand)
+        cand = [i for i in cand if visited[i][0] <= low + opts.tie_tol * (1.0 + abs(low))]
+        sign = 1.0 if deciding == "pursuer" else -1.0
+
+        def key(i):
+            d = plan_positions(x_p, visited[i][2], u_c, dt) - plan_positions(x_e, visited[i][3], v_c, dt)
+            return sign * float(np.sqrt((d * d).sum(1)).mean()), -i
+    else:
+        key = (lambda i: (visited[i][0], -i)) if any(feas) else (lambda i: (visited[i][1], -i))
     best = min(cand, key=key)
     th_p, th_e = visited[best][2], visited[best][3]
     X_p = plan_positions(x_p, th_p, u_c, dt)

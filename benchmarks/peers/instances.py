@@ -190,10 +190,11 @@ def sample_states(game: str, M: int, N: int = 10, seed: int = 0, families: tuple
     return InstanceSet(game, N, {k: info[k] for k in INFO_KEYS}, fam, seed=seed)
 
 
-def sample_inner(game: str, M: int, N: int = 10, seed: int = 0) -> InstanceSet:
-    """``M`` single optimisations of ``game`` (:data:`INNER_GAMES`): states as :func:`sample_states`, plus the
-    opponent's planned endpoint uniform in the disk of his reach (P: evader's, E_o: pursuer's)."""
-    s = sample_states(game, M, N, seed)
+def sample_inner(game: str, M: int, N: int = 10, seed: int = 0, families: tuple[str, ...] = FAMILIES) -> InstanceSet:
+    """``M`` single optimisations of ``game`` (:data:`INNER_GAMES`): states as :func:`sample_states` (of the
+    given ``families``), plus the opponent's planned endpoint uniform in the disk of his reach (P: evader's,
+    E_o: pursuer's)."""
+    s = sample_states(game, M, N, seed, families)
     if game == "E_d":
         return s
     rng = np.random.default_rng([seed, N, 77, INNER_GAMES.index(game)])

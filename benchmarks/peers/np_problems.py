@@ -309,6 +309,7 @@ class PeerOptions:
     relevance: str = "logistic"
     risk_time: str = "absolute"
     viol_tol: float = 1e-6
+    tie_tol: float = 1e-6
 
 
 def _f(x) -> float:

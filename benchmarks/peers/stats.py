@@ -99,3 +99,41 @@ def fmt(v: tuple[float, float, float], spec: str = ".3g") -> str:
     if lo != lo:
         return format(m, spec)
     return f"{format(m, spec)} [{format(lo, spec)}, {format(hi, spec)}]"
+
+
+def paired_difference_ci(a, b, level: float = 0.95) -> tuple[float, float, float]:
+    """``mean(a) - mean(b)`` of paired booleans with Newcombe's hybrid score interval (Newcombe 1998, method 10:
+    Wilson intervals of both margins combined with the correlation of the pairs); pairs are taken as
+    independent."""
+    from scipy import stats
+
+    a, b = np.asarray(a, bool).ravel(), np.asarray(b, bool).ravel()
+    n = a.size
+    if n == 0:
+        return math.nan, math.nan, math.nan
+    n11, n10, n01, n00 = (int((a & b).sum()), int((a & ~b).sum()), int((~a & b).sum()), int((~a & ~b).sum()))
+    z = float(stats.norm.ppf(0.5 + level / 2))
+
+    def wilson(k: int) -> tuple[float, float, float]:
+        p = k / n
+        c = (p + z * z / (2 * n)) / (1 + z * z / n)
+        h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+        return p, c - h, c + h
+
+    p1, l1, u1 = wilson(n11 + n10)
+    p2, l2, u2 = wilson(n11 + n01)
+    den = (n11 + n10) * (n01 + n00) * (n11 + n01) * (n10 + n00)
+    phi = (n11 * n00 - n10 * n01) / math.sqrt(den) if den > 0 else 0.0
+    d = p1 - p2
+    lo = d - math.sqrt(max((p1 - l1) ** 2 - 2 * phi * (p1 - l1) * (u2 - p2) + (u2 - p2) ** 2, 0.0))
+    hi = d + math.sqrt(max((u1 - p1) ** 2 - 2 * phi * (u1 - p1) * (p2 - l2) + (p2 - l2) ** 2, 0.0))
+    return d, lo, hi
+
+
+def mcnemar_p(a, b) -> float:
+    """Exact McNemar p of paired booleans (two-sided binomial test of the discordant pairs at 1/2)."""
+    from scipy import stats
+
+    a, b = np.asarray(a, bool).ravel(), np.asarray(b, bool).ravel()
+    n10, n01 = int((a & ~b).sum()), int((~a & b).sum())
+    return 1.0 if n10 + n01 == 0 else float(stats.binomtest(n10, n10 + n01, 0.5).pvalue)

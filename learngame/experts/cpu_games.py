@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from learngame.experts import cpu_kernels
-from learngame.experts.cpu_kernels import EVADER, PURSUER, _relevance, multistart
+from learngame.experts.cpu_kernels import EVADER, PURSUER, _capture, _relevance, multistart
 
 LEAN_CLEARANCE = 0.25  # = gauss_seidel.LEAN_CLEARANCE
 
@@ -98,31 +98,55 @@ def _seq_change(t1, t2, s):
 
 
 @njit(cache=True, error_model="numpy")
-def _solve(kind, risk, rid, rows, x0, a, w, tgt, P, r_o, r2, starts, mask, lam, mu, margin, warm_omega, viol_tol,
-           opt, z2, z1, sm_st, pp_st):
-    """``multistart`` for a pursuer/evader problem (the E_d-only fields are zeros). Returns its out arrays."""
+def _solve(kind, risk, rid, rows, D, starts, mask, lam, mu, margin, warm_omega, viol_tol, opt, sm_st, pp_st):
+    """``multistart`` for a pursuer/evader problem ``D`` (the E_d-only fields are zeros). Returns its out arrays."""
     M, K, N = starts.shape
     th, lm, m_, sm, vi = np.zeros((M, N)), np.zeros((M, N)), np.zeros(M), np.zeros(M), np.zeros(M)
     it, cv, st, cp, pr, fe = np.zeros(M, np.int64), np.zeros(M, np.bool_), np.zeros(M, np.bool_), \
         np.zeros(M, np.int64), np.zeros(M, np.int64), np.zeros(M, np.bool_)
-    multistart(kind, risk, rid, rows, x0, a, w, tgt, P, r_o, z2, z1, z2, z1, z1, r2, margin, starts, mask, lam, mu,
-               warm_omega, viol_tol, opt, sm_st, pp_st, th, lm, m_, sm, vi, it, cv, st, cp, pr, fe)
+    multistart(kind, risk, rid, rows, D, margin, starts, mask, lam, mu, warm_omega, viol_tol, opt, sm_st, pp_st, th, lm,
+               m_, sm, vi, it, cv, st, cp, pr, fe)
     return th, lm, m_, vi, cv, st, cp
 
 
 @njit(cache=True, error_model="numpy")
-def solve_game(pursuer_deciding, risk, rid, xp, ap, wp, r2p, Pp, r_o, xe, ae, we, r2e, up, ue, warm_p, has_wp,
-               warm_e, n_starts, tol, max_sweeps, viol_tol, cold_always, select_last, margin, warm_omega, opt,
-               sm_st, pp_st, o_thp, o_the, o_conv, o_sweeps, o_cyc, o_best, o_value, o_feas, o_stal, o_capped, o_kkt):
-    """Algorithm 1 for ``B`` decisions (see the module docstring); ``up, ue`` are the players' speeds;
-    ``warm_p/warm_e [B, N]`` (NaN rows: none; ``has_wp`` False: no pursuer warm slot at all)."""
+def _plan(x0, th, a, out):
+    """Positions of the plan ``th`` from ``x0`` into ``out [N, 2]``."""
+    px, py = x0[0], x0[1]
+    for j in range(th.shape[0]):
+        px += a * math.cos(th[j])
+        py += a * math.sin(th[j])
+        out[j, 0], out[j, 1] = px, py
+
+
+@njit(cache=True, error_model="numpy")
+def _payoff(xp, thp, ap, xe, the, ae, cap, Xp, Xe):
+    """The exact RHC payoff of two plans (``gauss_seidel.payoff``): endpoint distance, or the capture payoff where
+    ``cap[2] > 0``; ``Xp, Xe`` scratch ``[N, 2]``."""
+    if cap[2] > 0.0:
+        _plan(xp, thp, ap, Xp)
+        _plan(xe, the, ae, Xe)
+        return _capture(Xp, Xe, cap, 0.0)
+    px, py = _end(xp, thp, ap)
+    ex, ey = _end(xe, the, ae)
+    gx, gy = px - ex, py - ey
+    return math.sqrt(gx * gx + gy * gy)
+
+
+@njit(cache=True, error_model="numpy")
+def solve_game(pursuer_deciding, risk, rid, Dp, De, up, ue, warm_p, has_wp, warm_e, n_starts, tol, max_sweeps,
+               viol_tol, cold_always, select_last, tie_tol, margin, warm_omega, opt, sm_st, pp_st, o_thp, o_the, o_conv,
+               o_sweeps, o_cyc, o_best, o_value, o_feas, o_stal, o_capped, o_kkt, o_tied):
+    """Algorithm 1 for ``B`` decisions (see the module docstring): the pursuer's and the evader's problems
+    ``Dp, De`` (:class:`~learngame.experts.cpu_kernels.Data`; their ``tgt`` and ``path`` are overwritten with the
+    opponent's plans sweep by sweep), ``up, ue`` the players' speeds; ``warm_p/warm_e [B, N]`` (NaN rows: none;
+    ``has_wp`` False: no pursuer warm slot at all)."""
+    xp, ap, wp, r2p, Pp, r_o = Dp.x0, Dp.a, Dp.w, Dp.r2, Dp.P, Dp.r_o
+    xe, ae, we, r2e = De.x0, De.a, De.w, De.r2
+    tgt_p, tgt_e, path_p, path_e = Dp.tgt, De.tgt, Dp.path, De.path
     B, N = xp.shape[0], wp.shape[1]
     S = max_sweeps + 1
-    z2 = np.zeros((B, 2))
-    z1 = np.zeros(B)
-    zP = np.zeros((B, N, 2, 2))
-    tgt_p = np.zeros((B, 2))
-    tgt_e = np.zeros((B, 2))
+    Xa, Xb = np.empty((N, 2)), np.empty((N, 2))
     th_p = np.zeros((B, N))
     th_e = np.empty((B, N))
     wpv = np.empty((B, N))
@@ -159,6 +183,8 @@ def solve_game(pursuer_deciding, risk, rid, xp, ap, wp, r2p, Pp, r_o, xe, ae, we
             b = rows[i]
             old_p[i], old_e[i] = th_p[b], th_e[b]
             tgt_p[b, 0], tgt_p[b, 1] = _end(xe[b], th_e[b], ae[b])
+            if Dp.cap[b, 2] > 0.0:
+                _plan(xe[b], th_e[b], ae[b], path_p[b])
         # --- pursuer's argmin given [v]_{j-1}
         if j == 1:
             K = n_starts + (2 if has_wp else 1)
@@ -179,21 +205,22 @@ def solve_game(pursuer_deciding, risk, rid, xp, ap, wp, r2p, Pp, r_o, xe, ae, we
                     _fan(base, n_starts, math.pi / 2, N, st[i], 0)
                     _zig(xp[b], tgt_p[b], ap[b], N, st[i], n_starts)
             r_th, r_lam, r_mu, r_v, r_cv, r_st, r_cp = _solve(
-                PURSUER, risk, rid, rows, xp, ap, wp, tgt_p, Pp, r_o, r2p, st, mk, np.zeros((M, N)), np.zeros(M),
-                margin, warm_omega, viol_tol, opt, z2, z1, sm_st, pp_st)
+                PURSUER, risk, rid, rows, Dp, st, mk, np.zeros((M, N)), np.zeros(M), margin, warm_omega, viol_tol, opt,
+                sm_st, pp_st)
             if has_wp and not cold_always:
-                _poor(PURSUER, risk, rid, rows, xp, ap, wp, tgt_p, Pp, r_o, r2p, st, mk, margin, warm_omega,
-                      viol_tol, opt, z2, z1, sm_st, pp_st, r_th, r_lam, r_mu, r_v, r_cv, r_st, r_cp)
+                _poor(PURSUER, risk, rid, rows, Dp, st, mk, margin, warm_omega, viol_tol, opt, sm_st, pp_st, r_th, r_lam,
+                      r_mu, r_v, r_cv, r_st, r_cp)
         else:
             st, mk = _side(old_p, lam_p, rows, xp, tgt_p, math.pi / 4)
             lm0, mu0 = _take(lam_p, mu_p, rows)
             r_th, r_lam, r_mu, r_v, r_cv, r_st, r_cp = _solve(
-                PURSUER, risk, rid, rows, xp, ap, wp, tgt_p, Pp, r_o, r2p, st, mk, lm0, mu0, margin, warm_omega,
-                viol_tol, opt, z2, z1, sm_st, pp_st)
+                PURSUER, risk, rid, rows, Dp, st, mk, lm0, mu0, margin, warm_omega, viol_tol, opt, sm_st, pp_st)
         # --- evader's argmax given [u]_j
         for i in range(M):
             b = rows[i]
             tgt_e[b, 0], tgt_e[b, 1] = _end(xp[b], r_th[i], ap[b])
+            if De.cap[b, 2] > 0.0:
+                _plan(xp[b], r_th[i], ap[b], path_e[b])
         if j == 1:
             K = n_starts + 1
             st = np.empty((M, K, N))
@@ -208,29 +235,26 @@ def solve_game(pursuer_deciding, risk, rid, xp, ap, wp, r2p, Pp, r_o, xe, ae, we
                     for k in range(1, K):
                         mk[i, k] = fan
             e_th, e_lam, e_mu, e_v, e_cv, e_st, e_cp = _solve(
-                EVADER, False, rid, rows, xe, ae, we, tgt_e, zP, r_o, r2e, st, mk, np.zeros((M, N)), np.zeros(M),
-                margin, warm_omega, viol_tol, opt, z2, z1, sm_st, pp_st)
+                EVADER, False, rid, rows, De, st, mk, np.zeros((M, N)), np.zeros(M), margin, warm_omega, viol_tol, opt,
+                sm_st, pp_st)
             if not cold_always:
-                _poor(EVADER, False, rid, rows, xe, ae, we, tgt_e, zP, r_o, r2e, st, mk, margin, warm_omega,
-                      viol_tol, opt, z2, z1, sm_st, pp_st, e_th, e_lam, e_mu, e_v, e_cv, e_st, e_cp)
+                _poor(EVADER, False, rid, rows, De, st, mk, margin, warm_omega, viol_tol, opt, sm_st, pp_st, e_th, e_lam,
+                      e_mu, e_v, e_cv, e_st, e_cp)
         else:
             st, mk = _side(old_e, lam_e, rows, tgt_e, xe, math.pi / 3)
             lm0, mu0 = _take(lam_e, mu_e, rows)
             e_th, e_lam, e_mu, e_v, e_cv, e_st, e_cp = _solve(
-                EVADER, False, rid, rows, xe, ae, we, tgt_e, zP, r_o, r2e, st, mk, lm0, mu0, margin, warm_omega,
-                viol_tol, opt, z2, z1, sm_st, pp_st)
+                EVADER, False, rid, rows, De, st, mk, lm0, mu0, margin, warm_omega, viol_tol, opt, sm_st, pp_st)
         # --- values, history, convergence
         for i in range(M):
             b = rows[i]
             if pursuer_deciding:
-                ex, ey = _end(xe[b], e_th[i], ae[b])
-                gx, gy = tgt_e[b, 0] - ex, tgt_e[b, 1] - ey
-                val = math.sqrt(gx * gx + gy * gy) + _risk(xp[b], r_th[i], ap[b], wp[b], Pp[b], r_o[b], rid, risk)
+                val = _payoff(xp[b], r_th[i], ap[b], xe[b], e_th[i], ae[b], Dp.cap[b], Xa, Xb) + \
+                    _risk(xp[b], r_th[i], ap[b], wp[b], Pp[b], r_o[b], rid, risk)
                 _put(Hp, He, Hs, Hv, Hk, Hst, b, j, r_th[i], e_th[i], val, r_v[i], r_cv[i], r_st[i])
             elif j >= 2:
-                gx, gy = tgt_e[b, 0] - tgt_p[b, 0], tgt_e[b, 1] - tgt_p[b, 1]
-                _put(Hp, He, Hs, Hv, Hk, Hst, b, j - 1, r_th[i], old_e[i], -math.sqrt(gx * gx + gy * gy), ev_v[b],
-                     ev_k[b], ev_s[b])
+                val = _payoff(xp[b], r_th[i], ap[b], xe[b], old_e[i], ae[b], Dp.cap[b], Xa, Xb)
+                _put(Hp, He, Hs, Hv, Hk, Hst, b, j - 1, r_th[i], old_e[i], -val, ev_v[b], ev_k[b], ev_s[b])
             ev_v[b], ev_k[b], ev_s[b] = e_v[i], e_cv[i], e_st[i]
             lam_p[b], lam_e[b] = r_lam[i], e_lam[i]
             mu_p[b], mu_e[b] = r_mu[i], e_mu[i]
@@ -255,43 +279,74 @@ def solve_game(pursuer_deciding, risk, rid, xp, ap, wp, r2p, Pp, r_o, xe, ae, we
             for i in range(todo.shape[0]):
                 b = todo[i]
                 tgt_p[b, 0], tgt_p[b, 1] = _end(xe[b], th_e[b], ae[b])
+                if Dp.cap[b, 2] > 0.0:
+                    _plan(xe[b], th_e[b], ae[b], path_p[b])
             old = np.empty((todo.shape[0], N))
             for i in range(todo.shape[0]):
                 old[i] = th_p[todo[i]]
             st, mk = _side(old, lam_p, todo, xp, tgt_p, math.pi / 4)
             lm0, mu0 = _take(lam_p, mu_p, todo)
-            n_th, _, _, _, _, _, n_cp = _solve(PURSUER, False, rid, todo, xp, ap, wp, tgt_p, zP, r_o, r2p, st, mk, lm0,
-                                               mu0, margin, warm_omega, viol_tol, opt, z2, z1, sm_st, pp_st)
+            n_th, _, _, _, _, _, n_cp = _solve(PURSUER, False, rid, todo, Dp, st, mk, lm0, mu0, margin, warm_omega,
+                                               viol_tol, opt, sm_st, pp_st)
             for i in range(todo.shape[0]):
                 th_pn[todo[i]] = n_th[i]
                 capped[todo[i]] += n_cp[i]
         for b in range(B):
-            px, py = _end(xp[b], th_pn[b], ap[b])
-            ex, ey = _end(xe[b], th_e[b], ae[b])
-            _put(Hp, He, Hs, Hv, Hk, Hst, b, sweeps[b], th_pn[b], th_e[b], -math.sqrt((px - ex) ** 2 + (py - ey) ** 2),
-                 ev_v[b], ev_k[b], ev_s[b])
+            val = _payoff(xp[b], th_pn[b], ap[b], xe[b], th_e[b], ae[b], Dp.cap[b], Xa, Xb)
+            _put(Hp, He, Hs, Hv, Hk, Hst, b, sweeps[b], th_pn[b], th_e[b], -val, ev_v[b], ev_k[b], ev_s[b])
     for b in range(B):
+        tied = False
         if select_last:
             best = sweeps[b]
         else:
             any_f = False
+            kmin = np.inf
             for s in range(S):
                 if Hv[b, s] <= viol_tol and math.isfinite(Hs[b, s]):
                     any_f = True
+                    kmin = min(kmin, Hs[b, s])
             best, key = 0, np.inf
             for s in range(S - 1, -1, -1):  # later sweeps win ties
                 if any_f:
-                    k = Hs[b, s] if (Hv[b, s] <= viol_tol and math.isfinite(Hs[b, s])) else np.inf
+                    k = np.inf
+                    if Hv[b, s] <= viol_tol and math.isfinite(Hs[b, s]):
+                        k = Hs[b, s]
+                        if tie_tol > 0.0:  # equal values: the running-gap key (gauss_seidel._History.best)
+                            k = np.inf
+                            if Hs[b, s] <= kmin + tie_tol * (1.0 + abs(kmin)):
+                                k = _running_gap(xp[b], Hp[b, s], ap[b], xe[b], He[b, s], ae[b])
+                                k = k if pursuer_deciding else -k
                 else:
                     k = Hv[b, s] if math.isfinite(Hs[b, s]) else np.inf
                 if k < key:
                     key, best = k, s
+            if any_f and tie_tol > 0.0:  # the slot by value alone (later sweeps win exact ties)
+                by_value, kv = 0, np.inf
+                for s in range(S - 1, -1, -1):
+                    if Hv[b, s] <= viol_tol and math.isfinite(Hs[b, s]) and Hs[b, s] < kv:
+                        kv, by_value = Hs[b, s], s
+                tied = by_value != best
         o_thp[b], o_the[b] = Hp[b, best], He[b, best]
         o_best[b] = best
         o_value[b] = Hs[b, best] if pursuer_deciding else -Hs[b, best]
         o_feas[b] = Hv[b, best] <= viol_tol and math.isfinite(Hs[b, best])
         o_stal[b], o_kkt[b] = Hst[b, best], Hk[b, best]
-        o_conv[b], o_sweeps[b], o_cyc[b], o_capped[b] = conv[b], sweeps[b], cyc[b], capped[b]
+        o_conv[b], o_sweeps[b], o_cyc[b], o_capped[b], o_tied[b] = conv[b], sweeps[b], cyc[b], capped[b], tied
+
+
+@njit(cache=True, error_model="numpy")
+def _running_gap(xp, thp, ap, xe, the, ae):
+    """Mean distance between the two plans over the horizon (``gauss_seidel._running_gap``)."""
+    px, py, ex, ey = xp[0], xp[1], xe[0], xe[1]
+    acc = 0.0
+    N = thp.shape[0]
+    for j in range(N):
+        px += ap * math.cos(thp[j])
+        py += ap * math.sin(thp[j])
+        ex += ae * math.cos(the[j])
+        ey += ae * math.sin(the[j])
+        acc += math.sqrt((px - ex) ** 2 + (py - ey) ** 2)
+    return acc / N
 
 
 @njit(cache=True, error_model="numpy")
@@ -332,8 +387,8 @@ def _side(old, lam, rows, frm, to, spread):
 
 
 @njit(cache=True, error_model="numpy")
-def _poor(kind, risk, rid, rows, x0, a, w, tgt, P, r_o, r2, st, mk, margin, warm_omega, viol_tol, opt, z2, z1,
-          sm_st, pp_st, th, lam, mu, viol, conv, stal, capped):
+def _poor(kind, risk, rid, rows, D, st, mk, margin, warm_omega, viol_tol, opt, sm_st, pp_st, th, lam, mu, viol, conv,
+          stal, capped):
     """Re-solve with every start the rows whose reduced first-sweep start set ended poorly (in place)."""
     M = rows.shape[0]
     sel = np.zeros(M, np.bool_)
@@ -351,9 +406,9 @@ def _poor(kind, risk, rid, rows, x0, a, w, tgt, P, r_o, r2, st, mk, margin, warm
     for i in range(n):
         st2[i] = st[idx[i]]
         rows2[i] = rows[idx[i]]
-    r_th, r_lam, r_mu, r_v, r_cv, r_st, r_cp = _solve(kind, risk, rid, rows2, x0, a, w, tgt, P, r_o, r2, st2,
-                                                      np.ones((n, K), np.bool_), np.zeros((n, N)), np.zeros(n),
-                                                      margin, warm_omega, viol_tol, opt, z2, z1, sm_st, pp_st)
+    r_th, r_lam, r_mu, r_v, r_cv, r_st, r_cp = _solve(kind, risk, rid, rows2, D, st2, np.ones((n, K), np.bool_),
+                                                      np.zeros((n, N)), np.zeros(n), margin, warm_omega, viol_tol, opt,
+                                                      sm_st, pp_st)
     for i in range(n):
         k = idx[i]
         th[k], lam[k], mu[k], viol[k], conv[k], stal[k] = r_th[i], r_lam[i], r_mu[i], r_v[i], r_cv[i], r_st[i]

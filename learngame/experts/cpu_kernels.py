@@ -20,6 +20,7 @@ pure-pursuit model of ``learngame.game.dynamics``.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -27,6 +28,40 @@ from numba import njit
 PURSUER, EVADER, DECEPTIVE = 0, 1, 2
 KIND_CODES = {"pursuer": PURSUER, "evader": EVADER, "deceptive": DECEPTIVE}
 RELEVANCE_CODES = {"logistic": 0, "gaussian": 1, "hat": 2, "cauchy": 3}
+
+class Data(NamedTuple):
+    """The per-instance arrays of ``M`` inner problems (instance ``q`` is row ``q`` of each field); fields a kind
+    does not use hold zeros. Built by :func:`learngame.experts.solver.numba_rows`."""
+
+    x0: np.ndarray
+    """``[M, 2]`` the deciding player's position."""
+    a: np.ndarray
+    """``[M]`` its step ``s dt``."""
+    w: np.ndarray
+    """``[M, N, 2]`` model obstacle centres at the samples."""
+    r2: np.ndarray
+    """``[M]`` squared clearance the samples must keep (untightened)."""
+    tgt: np.ndarray
+    """``[M, 2]`` the opponent's planned endpoint (the paper's payoff)."""
+    path: np.ndarray
+    """``[M, N, 2]`` the opponent's planned positions (the capture payoff)."""
+    cap: np.ndarray
+    """``[M, 3]`` ``(eps, (u_c - v_c) dt, s)`` of the capture payoff; ``s = 0``: the paper's payoff."""
+    P: np.ndarray
+    """``[M, N, 2, 2]`` risk matrices ``K^T Q K``."""
+    r_o: np.ndarray
+    """``[M]`` obstacle radius in the relevance argument."""
+    xp0: np.ndarray
+    """``[M, 2]`` E_d: the pursuer's position."""
+    b: np.ndarray
+    """``[M]`` E_d: the pursuer's step ``u_c dt``."""
+    w_end: np.ndarray
+    """``[M, 2]`` E_d: the true obstacle at ``k + N``."""
+    ao: np.ndarray
+    """``[M]`` E_d: weight of ``J``."""
+    ad: np.ndarray
+    """``[M]`` E_d: weight of ``D``."""
+
 
 _ALPHAS = np.array([1.0, 0.5, 0.25, 0.1, 0.03, 0.01, 1e-3])
 _NCS = np.array([0.5, 0.15, 0.05])
@@ -97,34 +132,66 @@ def _pursuit(xp0, x0, X, b, pps, xh):
 
 
 @njit(cache=True, error_model="numpy")
-def _value(kind, risk, rid, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, th, X, xh):
-    """Objective ``F`` to minimise at ``th`` (positions left in ``X``)."""
+def _sigmoid(z):
+    return 1.0 / (1.0 + math.exp(-z))
+
+
+@njit(cache=True, error_model="numpy")
+def _softplus(z):
+    """``log(1 + e^z)``, ``z`` itself above 20 (torch's threshold)."""
+    return z if z > 20.0 else math.log1p(math.exp(z))
+
+
+@njit(cache=True, error_model="numpy")
+def _capture(X, path, cap, sm):
+    """The capture payoff ``C`` of positions ``X`` against ``path`` (``problems.capture_payoff``, smoothed norms)."""
+    N = X.shape[0]
+    eps, cdt, s = cap[0], cap[1], cap[2]
+    C = 0.0
+    for i in range(N):
+        jx, jy = X[i, 0] - path[i, 0], X[i, 1] - path[i, 1]
+        z = (math.sqrt(jx * jx + jy * jy + sm * sm) - eps) / s
+        C += cdt * _sigmoid(z)
+        if i == N - 1:
+            C += s * _softplus(z)
+    return C
+
+
+@njit(cache=True, error_model="numpy")
+def _value(kind, risk, rid, D, q, sm, pps, th, X, xh):
+    """Objective ``F`` of instance ``q`` of ``D`` to minimise at ``th`` (positions left in ``X``)."""
     N = th.shape[0]
-    _positions(x0, a, th, X)
+    x0 = D.x0[q]
+    _positions(x0, D.a[q], th, X)
     if kind == DECEPTIVE:
-        _pursuit(xp0, x0, X, b, pps, xh)
+        _pursuit(D.xp0[q], x0, X, D.b[q], pps, xh)
         jx, jy = xh[N - 1, 0] - X[N - 1, 0], xh[N - 1, 1] - X[N - 1, 1]
-        dx, dy = xh[N - 1, 0] - w_end[0], xh[N - 1, 1] - w_end[1]
+        dx, dy = xh[N - 1, 0] - D.w_end[q, 0], xh[N - 1, 1] - D.w_end[q, 1]
         J = math.sqrt(jx * jx + jy * jy + sm * sm)
-        D = -math.sqrt(dx * dx + dy * dy + sm * sm)
-        return -(ao * J + ad * D)
-    jx, jy = X[N - 1, 0] - tgt[0], X[N - 1, 1] - tgt[1]
-    J = math.sqrt(jx * jx + jy * jy + sm * sm)
+        Dv = -math.sqrt(dx * dx + dy * dy + sm * sm)
+        return -(D.ao[q] * J + D.ad[q] * Dv)
+    if D.cap[q, 2] > 0.0:
+        J = _capture(X, D.path[q], D.cap[q], sm)
+    else:
+        jx, jy = X[N - 1, 0] - D.tgt[q, 0], X[N - 1, 1] - D.tgt[q, 1]
+        J = math.sqrt(jx * jx + jy * jy + sm * sm)
     if kind == EVADER:
         return -J
     if risk:
-        ro2 = r_o * r_o
+        w, P = D.w[q], D.P[q]
+        ro2 = D.r_o[q] * D.r_o[q]
         for i in range(N):
             d0, d1 = X[i, 0] - w[i, 0], X[i, 1] - w[i, 1]
-            q = d0 * (P[i, 0, 0] * d0 + P[i, 0, 1] * d1) + d1 * (P[i, 1, 0] * d0 + P[i, 1, 1] * d1)
+            qq = d0 * (P[i, 0, 0] * d0 + P[i, 0, 1] * d1) + d1 * (P[i, 1, 0] * d0 + P[i, 1, 1] * d1)
             g0, _, _ = _relevance(ro2 - d0 * d0 - d1 * d1, rid)
-            J += g0 * g0 * q
+            J += g0 * g0 * qq
     return J
 
 
 @njit(cache=True, error_model="numpy")
-def _al_value(kind, risk, rid, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, r2, lam, mu, th, X, xh):
-    F = _value(kind, risk, rid, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, th, X, xh)
+def _al_value(kind, risk, rid, D, q, sm, pps, r2, lam, mu, th, X, xh):
+    F = _value(kind, risk, rid, D, q, sm, pps, th, X, xh)
+    w = D.w[q]
     for i in range(th.shape[0]):
         d0, d1 = X[i, 0] - w[i, 0], X[i, 1] - w[i, 1]
         c = r2 - d0 * d0 - d1 * d1
@@ -143,6 +210,34 @@ def _norm_derivs(dx, dy, sm, g, H):
     H[1, 0] = H[0, 1]
     H[1, 1] = (1.0 - uy * uy) / n
     return n
+
+
+@njit(cache=True, error_model="numpy")
+def _capture_derivs(X, path, cap, sm, sign, GX, HX, g, H):
+    """Adds ``sign`` x the position derivatives of the capture payoff (``problems._capture_terms``) to ``GX, HX``;
+    returns ``C``. ``g, H``: scratch for the norm's gradient and Hessian."""
+    N = X.shape[0]
+    eps, cdt, s = cap[0], cap[1], cap[2]
+    C = 0.0
+    for i in range(N):
+        n = _norm_derivs(X[i, 0] - path[i, 0], X[i, 1] - path[i, 1], sm, g, H)
+        z = (n - eps) / s
+        sg = _sigmoid(z)
+        s1 = sg * (1.0 - sg)
+        s2 = s1 * (1.0 - 2.0 * sg)
+        f1 = cdt * s1 / s
+        f2 = cdt * s2 / (s * s)
+        C += cdt * sg
+        if i == N - 1:
+            f1 += sg
+            f2 += s1 / s
+            C += s * _softplus(z)
+        GX[i, 0] += sign * f1 * g[0]
+        GX[i, 1] += sign * f1 * g[1]
+        for u in range(2):
+            for v in range(2):
+                HX[i, u, v] += sign * (f2 * g[u] * g[v] + f1 * H[u, v])
+    return C
 
 
 @njit(cache=True, error_model="numpy")
@@ -269,10 +364,11 @@ def _derivs_work(N):
 
 
 @njit(cache=True, error_model="numpy")
-def _derivs(kind, risk, rid, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, r2, lam, mu, th,
-            X, grad, hess, GX, HX, Grev, Hrev, c, cp, W, cvec):
-    """``L_A`` value, gradient ``grad`` and Hessian ``hess`` at ``th``; constraint values left in ``cvec``."""
+def _derivs(kind, risk, rid, D, q, sm, pps, r2, lam, mu, th, X, grad, hess, GX, HX, Grev, Hrev, c, cp, W, cvec):
+    """``L_A`` of instance ``q`` of ``D``: value, gradient ``grad`` and Hessian ``hess`` at ``th``; constraint values
+    left in ``cvec``."""
     N = th.shape[0]
+    x0, a, w = D.x0[q], D.a[q], D.w[q]
     _positions_cs(x0, a, th, X, c, cp)
     alv = 0.0
     for i in range(N):
@@ -291,19 +387,24 @@ def _derivs(kind, risk, rid, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, p
     grad[:] = 0.0
     hess[:, :] = 0.0
     if kind == DECEPTIVE:
-        f = _pursuit_derivs(x0, a, X, th, xp0, b, w_end, ao, ad, sm, pps, grad, hess, W, c, cp)
+        f = _pursuit_derivs(x0, a, X, th, D.xp0[q], D.b[q], D.w_end[q], D.ao[q], D.ad[q], sm, pps, grad, hess, W, c,
+                            cp)
     else:
         g, H = W[10], W[11]
-        n = _norm_derivs(X[N - 1, 0] - tgt[0], X[N - 1, 1] - tgt[1], sm, g, H)
         sign = -1.0 if kind == EVADER else 1.0
-        f = sign * n
-        GX[N - 1, 0] += sign * g[0]
-        GX[N - 1, 1] += sign * g[1]
-        for u in range(2):
-            for v in range(2):
-                HX[N - 1, u, v] += sign * H[u, v]
+        if D.cap[q, 2] > 0.0:
+            f = sign * _capture_derivs(X, D.path[q], D.cap[q], sm, sign, GX, HX, g, H)
+        else:
+            n = _norm_derivs(X[N - 1, 0] - D.tgt[q, 0], X[N - 1, 1] - D.tgt[q, 1], sm, g, H)
+            f = sign * n
+            GX[N - 1, 0] += sign * g[0]
+            GX[N - 1, 1] += sign * g[1]
+            for u in range(2):
+                for v in range(2):
+                    HX[N - 1, u, v] += sign * H[u, v]
         if kind == PURSUER and risk:
-            ro2 = r_o * r_o
+            P = D.P[q]
+            ro2 = D.r_o[q] * D.r_o[q]
             for i in range(N):
                 d0, d1 = X[i, 0] - w[i, 0], X[i, 1] - w[i, 1]
                 Pd0 = P[i, 0, 0] * d0 + P[i, 0, 1] * d1
@@ -473,8 +574,8 @@ def _wrapdist(t1, t2):
 
 
 @njit(cache=True, error_model="numpy")
-def _solve_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, r2t,
-                theta, lam, mu, omega, group, opt, out_iters, out_conv, out_stall, out_active, out_pruned):
+def _solve_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, group, opt, out_iters, out_conv,
+                out_stall, out_active, out_pruned):
     """Solve rows ``theta [R, N]`` in place, from multipliers ``lam``, penalties ``mu`` and inner tolerances
     ``omega`` (updated in place); blocks of ``group`` starts of one instance (pruning); rows already marked
     ``out_pruned`` are absent starts and are skipped."""
@@ -518,13 +619,11 @@ def _solve_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao,
                 continue
             # rows are independent between checks: each runs the iterations since the last check at once
             n_it = (it + 1) - ((it + 1 - 1) // check_every) * check_every if (it + 1) % check_every else check_every
-            _tr_iterate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, r2t, theta,
-                             lam, mu, omega, prev_viol, stall, radius, gtol, feas, mu_max, delta_max, delta_reset,
+            _tr_iterate_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, prev_viol, stall, radius, gtol, feas, mu_max, delta_max, delta_reset,
                              shrink, n_it, out_iters, out_conv, out_stall, out_active, X, xh, grad, hess, GX, HX, Grev, Hrev,
                              c, cp, W, cvec, step, ncv, Lm, Cw, dpiv, craw, sw, cand, best, lam_new)
         elif it >= 0:
-            _iterate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, r2t, theta, lam,
-                          mu, omega, prev_viol, stall, gtol, feas, mu_max, step_cap, out_iters, out_conv, out_stall,
+            _iterate_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, prev_viol, stall, gtol, feas, mu_max, step_cap, out_iters, out_conv, out_stall,
                           out_active, X, xh, grad, hess, GX, HX, Grev, Hrev, c, cp, W, cvec, step, ncv, Lm, Cw,
                           dpiv, craw, sw, cand, best, lam_new)
             if (it + 1) % check_every != 0 and it + 1 < max_iter:
@@ -582,8 +681,7 @@ def _al_outer_row(r, cvec, lm, lam_new, mu, omega, prev_viol, stall, gtol, feas,
 
 
 @njit(cache=True, error_model="numpy")
-def _iterate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, r2t, theta, lam,
-                  mu, omega, prev_viol, stall, gtol, feas, mu_max, step_cap, out_iters, out_conv, out_stall,
+def _iterate_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, prev_viol, stall, gtol, feas, mu_max, step_cap, out_iters, out_conv, out_stall,
                   out_active, X, xh, grad, hess, GX, HX, Grev, Hrev, c, cp, W, cvec, step, ncv, Lm, Cw,
                   dpiv, craw, sw, cand, best, lam_new):
     """One iteration of every active row (see ``learngame.experts.solver._iteration``)."""
@@ -596,9 +694,8 @@ def _iterate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, a
         q = inst[r]
         th = theta[r]
         lm = lam[r]
-        L0 = _derivs(kind, risk, rid, x0[q], a[q], w[q], tgt[q], P[q], r_o[q], xp0[q], b[q], w_end[q], ao[q],
-                     ad[q], sm[r], pps[r], r2t[q], lm, mu[r], th, X, grad, hess, GX, HX, Grev, Hrev, c, cp,
-                     W, cvec)
+        L0 = _derivs(kind, risk, rid, D, q, sm[r], pps[r], r2t[q], lm, mu[r], th, X, grad, hess, GX, HX, Grev, Hrev,
+                     c, cp, W, cvec)
         sc = 1.0 + abs(L0)
         gmax = 0.0
         for j in range(N):
@@ -630,8 +727,7 @@ def _iterate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, a
                     dj = 0.1 * step[j] + _NCS[k - n_alpha] * step_cap * ncv[j]
                 cand[j] = th[j] + dj
                 slope += grad[j] * dj
-            Lc = _al_value(kind, risk, rid, x0[q], a[q], w[q], tgt[q], P[q], r_o[q], xp0[q], b[q], w_end[q],
-                           ao[q], ad[q], sm[r], pps[r], r2t[q], lm, mu[r], cand, X, xh)
+            Lc = _al_value(kind, risk, rid, D, q, sm[r], pps[r], r2t[q], lm, mu[r], cand, X, xh)
             ok = (Lc <= L0 + 1e-4 * slope) and (Lc < L0) and math.isfinite(Lc)
             if ok and Lc < L_new:
                 L_new = Lc
@@ -660,8 +756,7 @@ TR_ETA, TR_LOW, TR_HIGH, TR_MIN, TR_FMIN = 0.05, 0.25, 0.75, 1e-9, 0.0625  # = s
 
 
 @njit(cache=True, error_model="numpy")
-def _tr_iterate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, r2t, theta, lam,
-                     mu, omega, prev_viol, stall, radius, gtol, feas, mu_max, delta_max, delta_reset, shrink, n_it, out_iters,
+def _tr_iterate_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, prev_viol, stall, radius, gtol, feas, mu_max, delta_max, delta_reset, shrink, n_it, out_iters,
                      out_conv, out_stall, out_active, X, xh, grad, hess, GX, HX, Grev, Hrev, c, cp, W, cvec, step,
                      ncv, Lm, Cw, dpiv, craw, sw, cand, best, lam_new):
     """``n_it`` trust-region iterations of every active row (``learngame.experts.solver._tr_iteration``); a
@@ -677,9 +772,8 @@ def _tr_iterate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end
             if not out_active[r]:
                 break
             if not fresh:
-                L0 = _derivs(kind, risk, rid, x0[q], a[q], w[q], tgt[q], P[q], r_o[q], xp0[q], b[q], w_end[q],
-                             ao[q], ad[q], sm[r], pps[r], r2t[q], lm, mu[r], th, X, grad, hess, GX, HX, Grev, Hrev,
-                             c, cp, W, cvec)
+                L0 = _derivs(kind, risk, rid, D, q, sm[r], pps[r], r2t[q], lm, mu[r], th, X, grad, hess, GX, HX,
+                             Grev, Hrev, c, cp, W, cvec)
                 for i in range(N):
                     for j in range(i):
                         h = 0.5 * (hess[i, j] + hess[j, i])
@@ -727,8 +821,7 @@ def _tr_iterate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end
                     pn += best[j] * best[j]
                 pn = math.sqrt(pn)
                 pred = -(gp + 0.5 * pHp)
-                Lc = _al_value(kind, risk, rid, x0[q], a[q], w[q], tgt[q], P[q], r_o[q], xp0[q], b[q], w_end[q],
-                               ao[q], ad[q], sm[r], pps[r], r2t[q], lm, mu[r], cand, X, xh)
+                Lc = _al_value(kind, risk, rid, D, q, sm[r], pps[r], r2t[q], lm, mu[r], cand, X, xh)
                 rho = (L0 - Lc) / max(pred, 1e-300)
                 ok = math.isfinite(Lc) and Lc < L0 and rho >= TR_ETA
                 if not (math.isfinite(Lc) and rho >= TR_LOW):
@@ -761,20 +854,18 @@ def _tr_iterate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end
 
 
 @njit(cache=True, error_model="numpy")
-def _evaluate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, r2, theta,
-                   out_exact, out_smooth, out_viol, out_kink, out_chase):
-    """Per row: the EXACT game objective (own sense), the smoothed ``F``, the violation against ``r2``, the
+def _evaluate_rows(kind, risk, rid, inst, D, sm, pps, theta, out_exact, out_smooth, out_viol, out_kink, out_chase):
+    """Per row: the EXACT game objective (own sense), the smoothed ``F``, the violation against ``D.r2``, the
     payoff-norm kink distance and (E_d) the model pursuer's closest approach to the sample he chases."""
     R, N = theta.shape
     X = np.empty((N, 2))
     xh = np.empty((N, 2))
+    x0, w, r2, tgt, xp0, b, w_end = D.x0, D.w, D.r2, D.tgt, D.xp0, D.b, D.w_end
     for r in range(R):
         q = inst[r]
         th = theta[r]
-        out_smooth[r] = _value(kind, risk, rid, x0[q], a[q], w[q], tgt[q], P[q], r_o[q], xp0[q], b[q], w_end[q],
-                               ao[q], ad[q], sm[r], pps[r], th, X, xh)
-        F = _value(kind, risk, rid, x0[q], a[q], w[q], tgt[q], P[q], r_o[q], xp0[q], b[q], w_end[q],
-                   ao[q], ad[q], 0.0, 0.0, th, X, xh)
+        out_smooth[r] = _value(kind, risk, rid, D, q, sm[r], pps[r], th, X, xh)
+        F = _value(kind, risk, rid, D, q, 0.0, 0.0, th, X, xh)
         out_exact[r] = F if kind == PURSUER else -F
         v = 0.0
         for i in range(N):
@@ -794,6 +885,12 @@ def _evaluate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, 
                 hx, hy = xh[i, 0], xh[i, 1]
                 ex, ey = X[i, 0], X[i, 1]
             out_chase[r] = ch
+        elif D.cap[q, 2] > 0.0:  # the capture payoff: the norms at every sample
+            k = np.inf
+            for i in range(N):
+                k = min(k, math.sqrt((X[i, 0] - D.path[q, i, 0]) ** 2 + (X[i, 1] - D.path[q, i, 1]) ** 2))
+            out_kink[r] = k
+            out_chase[r] = np.inf
         else:
             jx, jy = X[N - 1, 0] - tgt[q, 0], X[N - 1, 1] - tgt[q, 1]
             out_kink[r] = math.sqrt(jx * jx + jy * jy)
@@ -801,8 +898,7 @@ def _evaluate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, 
 
 
 @njit(cache=True, error_model="numpy")
-def derivs_rows(kind, risk, rid, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, r2, lam, mu, theta,
-                out_L, out_grad, out_hess, out_step, out_ncv):
+def derivs_rows(kind, risk, rid, D, sm, pps, r2, lam, mu, theta, out_L, out_grad, out_hess, out_step, out_ncv):
     """``L_A``, its heading gradient and Hessian, and the modified Newton step / negative-curvature direction
     of every row (for tests against the torch solver)."""
     R, N = theta.shape
@@ -821,16 +917,15 @@ def derivs_rows(kind, risk, rid, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, s
     craw = np.empty(N)
     s = np.empty(N)
     for r in range(R):
-        out_L[r] = _derivs(kind, risk, rid, x0[r], a[r], w[r], tgt[r], P[r], r_o[r], xp0[r], b[r], w_end[r], ao[r],
-                           ad[r], sm[r], pps[r], r2[r], lam[r], mu[r], theta[r], X, out_grad[r], out_hess[r], GX, HX,
-                           Grev, Hrev, c, cp, W, cvec)
+        out_L[r] = _derivs(kind, risk, rid, D, r, sm[r], pps[r], r2[r], lam[r], mu[r], theta[r], X, out_grad[r],
+                           out_hess[r], GX, HX, Grev, Hrev, c, cp, W, cvec)
         _modified_newton(out_grad[r], out_hess[r], out_step[r], out_ncv[r], Lm, d, craw, s, Cw)
 
 
 @njit(cache=True, error_model="numpy")
-def multistart(kind, risk, rid, idx, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, r2, margin, starts, mask,
-               lam0, mu0, warm_omega, viol_tol, opt, SMOOTH_STAGES, PP_STAGES, out_theta, out_lam, out_mu, out_smooth, out_viol, out_iters,
-               out_conv, out_stall, out_capped, out_pruned, out_feas):
+def multistart(kind, risk, rid, idx, D, margin, starts, mask, lam0, mu0, warm_omega, viol_tol, opt, SMOOTH_STAGES,
+               PP_STAGES, out_theta, out_lam, out_mu, out_smooth, out_viol, out_iters, out_conv, out_stall, out_capped,
+               out_pruned, out_feas):
     """``learngame.experts.solver.solve_multistart`` for the instances ``idx`` (rows of the data arrays):
     ``starts [M, K, N]`` with ``mask [M, K]`` (absent starts), warm ``lam0 [M, N]`` / ``mu0 [M]`` for the first
     start (``mu0 <= 0``: cold; the other starts are always cold); the smoothing continuation, then per instance the best feasible start by the EXACT objective.
@@ -859,19 +954,18 @@ def multistart(kind, risk, rid, idx, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, a
             for j in range(N):
                 theta[r, j] = starts[m, k, j]
                 lam[r, j] = lam0[m, j] if warm else 0.0
-    r2t = r2 + margin
+    r2t = D.r2 + margin
     iters = np.zeros(R, np.int64)
     conv = np.zeros(R, np.bool_)
     stall = np.zeros(R, np.bool_)
     active = np.zeros(R, np.bool_)
-    _solve_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, r2t, theta, lam, mu,
-                omega, K, opt, iters, conv, stall, active, pruned)
+    _solve_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, K, opt, iters, conv, stall, active,
+                pruned)
     exact, smv, viol, kink, chase = np.empty(R), np.empty(R), np.empty(R), np.empty(R), np.empty(R)
     opt2 = opt.copy()
     opt2[0] = opt[8]
     for stage in range(1, SMOOTH_STAGES.shape[0]):
-        _evaluate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, r2, theta,
-                       exact, smv, viol, kink, chase)
+        _evaluate_rows(kind, risk, rid, inst, D, sm, pps, theta, exact, smv, viol, kink, chase)
         near = np.zeros(R, np.bool_)
         n_near = 0
         for r in range(R):
@@ -898,8 +992,8 @@ def multistart(kind, risk, rid, idx, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, a
                 lam_s[i, j] = lam[r, j]
         it_s, cv_s, st_s, ac_s, pr_s = np.zeros(n, np.int64), np.zeros(n, np.bool_), np.zeros(n, np.bool_), \
             np.zeros(n, np.bool_), np.zeros(n, np.bool_)
-        _solve_rows(kind, risk, rid, inst_s, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm_s, pp_s, r2t, th_s,
-                    lam_s, mu_s, om_s, 1, opt2, it_s, cv_s, st_s, ac_s, pr_s)
+        _solve_rows(kind, risk, rid, inst_s, D, sm_s, pp_s, r2t, th_s, lam_s, mu_s, om_s, 1, opt2, it_s, cv_s, st_s,
+                    ac_s, pr_s)
         for i in range(n):
             r = sel[i]
             sm[r], pps[r], mu[r] = sm_s[i], pp_s[i], mu_s[i]
@@ -908,8 +1002,7 @@ def multistart(kind, risk, rid, idx, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, a
             for j in range(N):
                 theta[r, j] = th_s[i, j]
                 lam[r, j] = lam_s[i, j]
-    _evaluate_rows(kind, risk, rid, inst, x0, a, w, tgt, P, r_o, xp0, b, w_end, ao, ad, sm, pps, r2, theta,
-                   exact, smv, viol, kink, chase)
+    _evaluate_rows(kind, risk, rid, inst, D, sm, pps, theta, exact, smv, viol, kink, chase)
     for m in range(M):
         best, best_v = -1, -1
         sc, sv = np.inf, np.inf

@@ -23,7 +23,7 @@ import torch
 from tensordict import TensorDict
 from torch import Tensor
 
-from learngame.experts.problems import HorizonProblem, PursuerModel, risk_matrices
+from learngame.experts.problems import HorizonProblem, PursuerModel, capture_payoff, risk_matrices
 from learngame.experts.solver import (
     PP_SMOOTHING,
     SMOOTHING,
@@ -77,6 +77,19 @@ class GSOptions:
     """Which visited iterate a decision returns: ``best`` by the game's own value (:func:`solve_game`), or
     ``last`` -- Algorithm 1 read literally (``u^k <- [u^1]_{j-1}``), whose answer on a 2-cycle or at the sweep
     cap depends on the parity of ``max_sweeps``."""
+    tie_tol: float = 1e-6
+    """``select: best``: game values within ``tie_tol (1 + |v|)`` of the best visited one count as equal, and the
+    tie goes to the plan pair that is closer on average over the horizon (pursuer; farther for the evader),
+    then to the later sweep. Exact ties are common: once the evader's reachable disc lies inside the
+    pursuer's, Gauss-Seidel 2-cycles between landing on her flee endpoint and landing behind her, both worth
+    ``J = |x_p - x_e| + 2 v_c N dt``; without a tie-break the choice fell to rounding noise (issue 22)."""
+    objective: str = "paper"
+    """The players' RHC payoff in Pursuer_Game / Evader_Game: ``paper`` (``J = |x_p^{k+N} - x_e^{k+N}|``, Sec. 5.1)
+    or ``capture`` (:func:`learngame.experts.problems.capture_payoff` of the two planned paths: a soft count of
+    the not-yet-captured samples plus the distance to go, so that capturing early beats arriving at step N).
+    E_d keeps the paper's payoff."""
+    capture_softness: float = 0.05
+    """``objective: capture``: width ``s`` of the soft capture indicator ``sigmoid((|x_p - x_e| - eps) / s)``."""
     solver: SolverOptions | None = None
 
 
@@ -137,6 +150,18 @@ def _heading(frm: Tensor, to: Tensor) -> Tensor:
     return torch.atan2(d[..., 1], d[..., 0])
 
 
+def _with_objective(prob: HorizonProblem, info: TensorDict, opts: GSOptions) -> HorizonProblem:
+    """The capture payoff's data (``GSOptions.objective``); the opponent's path starts as zeros (:func:`_sub`)."""
+    if opts.objective != "capture":
+        return prob
+    B = prob.M
+    prob.path = torch.zeros(B, opts.N, 2, dtype=prob.x0.dtype, device=prob.x0.device)
+    prob.eps = info["eps"]
+    prob.c_dt = (info["u_c"] - info["v_c"]) * info["dt"]
+    prob.soft = torch.full((B,), float(opts.capture_softness), dtype=prob.x0.dtype, device=prob.x0.device)
+    return prob
+
+
 def pursuer_problem(info: TensorDict, target: Tensor, opts: GSOptions, with_risk: bool) -> HorizonProblem:
     """The pursuer's argmin (nominal obstacle; ``J + R`` when ``with_risk`` and ``Q != 0``)."""
     N = opts.N
@@ -153,7 +178,7 @@ def pursuer_problem(info: TensorDict, target: Tensor, opts: GSOptions, with_risk
             t_h = t_h - info["t"].unsqueeze(-1)
         prob.risk_P = risk_matrices(w, info["rho_bar"], t_h, Q, polar)
         prob.r_o, prob.rho_bar, prob.t_h, prob.Q, prob.polar = info["r_o"], info["rho_bar"], t_h, Q, polar
-    return prob
+    return _with_objective(prob, info, opts)
 
 
 def evader_problem(info: TensorDict, target: Tensor, opts: GSOptions, true_world: bool) -> HorizonProblem:
@@ -163,7 +188,8 @@ def evader_problem(info: TensorDict, target: Tensor, opts: GSOptions, true_world
     rho = info["rho"] if true_world else info["rho_bar"]
     w = true_obstacle(info["x_w0"].unsqueeze(-2), rho.unsqueeze(-2), t_h)
     r2 = _r2(info["r_o"], info["v_c"], rho, info["dt"], opts)
-    return HorizonProblem(kind="evader", x0=info["x_e"], speed=info["v_c"], dt=info["dt"], w=w, r2=r2, target=target)
+    prob = HorizonProblem(kind="evader", x0=info["x_e"], speed=info["v_c"], dt=info["dt"], w=w, r2=r2, target=target)
+    return _with_objective(prob, info, opts)
 
 
 def deceptive_problem(
@@ -223,6 +249,9 @@ class GameSolution:
     """The returned plan's own optimisation stopped at a kink without a certified KKT point."""
     capped_starts: Tensor | None = None
     """Inner starts (all sweeps, both players) cut short by the Newton iteration cap."""
+    tied: Tensor | None = None
+    """The returned iterate was chosen by the tie rule (``GSOptions.tie_tol``): by value alone, within rounding,
+    another visited iterate would have been returned."""
 
     def stats(self) -> TensorDict:
         B = self.converged.shape[0]
@@ -242,6 +271,7 @@ class GameSolution:
                 "value": self.value if self.value is not None else self.objective,
                 "stalled": self.stalled if self.stalled is not None else zb,
                 "capped_starts": self.capped_starts if self.capped_starts is not None else zl,
+                "tied": self.tied if self.tied is not None else zb,
             },
             batch_size=[B],
         )
@@ -285,10 +315,19 @@ def _first_starts(prob: HorizonProblem, warm: Tensor, has_warm: Tensor, base: Te
     return starts, mask
 
 
-def _sub(prob: HorizonProblem, idx: Tensor | None, target: Tensor) -> HorizonProblem:
-    """Rows ``idx`` of a decision batch's problem (all when ``None``) with the opponent's endpoint ``target``."""
+def _sub(prob: HorizonProblem, idx: Tensor | None, path: Tensor) -> HorizonProblem:
+    """Rows ``idx`` of a decision batch's problem (all when ``None``) against the opponent's planned positions
+    ``path [M, N, 2]`` (its endpoint is the paper payoff's target)."""
     p = prob if idx is None else prob.subset(idx)
-    return replace(p, target=target)
+    return replace(p, target=path[:, -1], path=None if p.path is None else path)
+
+
+def payoff(prob: HorizonProblem, X_p: Tensor, X_e: Tensor) -> Tensor:
+    """The exact RHC payoff of two planned paths ``[M, N, 2]`` under ``prob``'s objective (``prob``: a problem
+    of the same batch): ``|x_p^{k+N} - x_e^{k+N}|`` or the capture payoff."""
+    if prob.path is None:
+        return torch.linalg.vector_norm(X_p[:, -1] - X_e[:, -1], dim=-1)
+    return capture_payoff(torch.linalg.vector_norm(X_p - X_e, dim=-1), prob.eps, prob.c_dt, prob.soft)
 
 
 def _side_starts(theta: Tensor, lam: Tensor, base: Tensor, spread: float, N: int) -> tuple[Tensor, Tensor]:
@@ -369,8 +408,9 @@ def solve_game(
         sx_p, sx_e, su_c, sv_c, sdt = (t if idx is None else t[idx] for t in (x_p, x_e, u_c, v_c, dt))
         old_p, old_e = th_p[rows], th_e[rows]
         # --- pursuer's argmin given [v]_{j-1}
-        xe_end = plan_positions(sx_e, old_e, sv_c, sdt)[:, -1]
-        prob_p = _sub(prob_p_all, idx, xe_end)
+        Xe_old = plan_positions(sx_e, old_e, sv_c, sdt)
+        xe_end = Xe_old[:, -1]
+        prob_p = _sub(prob_p_all, idx, Xe_old)
         base_p = _heading(sx_p, xe_end)
         if j == 1:
             zig = zigzag_start(sx_p, xe_end, su_c * sdt, N)
@@ -383,8 +423,9 @@ def solve_game(
             starts, mask = _side_starts(old_p, lam_p[rows], base_p, math.pi / 4, N)
             res_p, _ = solve_multistart(prob_p, starts, sopts, opts.viol_tol, lam_p[rows], mu_p[rows], mask)
         # --- evader's argmax given [u]_j
-        xp_end = plan_positions(sx_p, res_p.theta, su_c, sdt)[:, -1]
-        prob_e = _sub(prob_e_all, idx, xp_end)
+        Xp_new = plan_positions(sx_p, res_p.theta, su_c, sdt)
+        xp_end = Xp_new[:, -1]
+        prob_e = _sub(prob_e_all, idx, Xp_new)
         base_e = _heading(xp_end, sx_e)
         if j == 1:
             res_e = _solve_first(prob_e, old_e, warm_e_ok, base_e, opts.n_starts, 2 * math.pi / 3, None, opts, sopts)
@@ -393,11 +434,10 @@ def solve_game(
             res_e, _ = solve_multistart(prob_e, starts, sopts, opts.viol_tol, lam_e[rows], mu_e[rows], mask)
         # --- the game's value of this sweep's candidate plan (minimised sense)
         if pursuer_deciding:  # u_j against v_j = BR_E(u_j)
-            xe_new = plan_positions(sx_e, res_e.theta, sv_c, sdt)[:, -1]
-            val = replace(prob_p, target=xe_new).objective(res_p.theta)
+            val = _sub(prob_p, None, plan_positions(sx_e, res_e.theta, sv_c, sdt)).objective(res_p.theta)
             H.put(rows, j, res_p.theta, res_e.theta, val, res_p.violation, res_p.converged, res_p.stalled)
         elif j >= 2:  # v_{j-1} against u_j = BR_P(v_{j-1})
-            val = -torch.linalg.vector_norm(xp_end - xe_end, dim=-1)
+            val = -payoff(prob_p, Xp_new, Xe_old)
             H.put(rows, j - 1, res_p.theta, old_e, val, ev_viol[rows], ev_kkt[rows], ev_stal[rows])
         ev_viol[rows], ev_kkt[rows], ev_stal[rows] = res_e.violation, res_e.converged, res_e.stalled
         lam_p[rows], lam_e[rows] = res_p.lam, res_e.lam
@@ -425,22 +465,22 @@ def solve_game(
         th_pn = th_p.clone()
         if not bool(converged.all()):
             idx = (~converged).nonzero().squeeze(-1)
-            xe_end = plan_positions(x_e[idx], th_e[idx], v_c[idx], dt[idx])[:, -1]
-            starts, mask = _side_starts(th_p[idx], lam_p[idx], _heading(x_p[idx], xe_end), math.pi / 4, N)
-            res, _ = solve_multistart(_sub(prob_p_all, idx, xe_end), starts, sopts, opts.viol_tol, lam_p[idx],
+            Xe_i = plan_positions(x_e[idx], th_e[idx], v_c[idx], dt[idx])
+            starts, mask = _side_starts(th_p[idx], lam_p[idx], _heading(x_p[idx], Xe_i[:, -1]), math.pi / 4, N)
+            res, _ = solve_multistart(_sub(prob_p_all, idx, Xe_i), starts, sopts, opts.viol_tol, lam_p[idx],
                                       mu_p[idx], mask)
             th_pn[idx] = res.theta
             capped[idx] += res.capped
-        xp_end = plan_positions(x_p, th_pn, u_c, dt)[:, -1]
-        xe_end = plan_positions(x_e, th_e, v_c, dt)[:, -1]
-        H.put(torch.arange(B, device=dev), sweeps, th_pn, th_e, -torch.linalg.vector_norm(xp_end - xe_end, dim=-1),
-              ev_viol, ev_kkt, ev_stal)
+        val = -payoff(prob_p_all, plan_positions(x_p, th_pn, u_c, dt), plan_positions(x_e, th_e, v_c, dt))
+        H.put(torch.arange(B, device=dev), sweeps, th_pn, th_e, val, ev_viol, ev_kkt, ev_stal)
     rB = torch.arange(B, device=dev)
     if opts.select == "last":
         best = sweeps.clone()
         feasible = H.viol[rB, best] <= opts.viol_tol
+        tied = torch.zeros_like(feasible)
     else:
-        best, feasible = H.best(opts.viol_tol)
+        gap = _running_gap(x_p, H.theta_p, u_c, x_e, H.theta_e, v_c, dt)
+        best, feasible, tied = H.best(opts.viol_tol, opts.tie_tol, gap if pursuer_deciding else -gap)
     sol = _finish(info, opts, deciding, H.theta_p[rB, best], H.theta_e[rB, best], converged & H.kkt[rB, best],
                   sweeps, feasible, feasible)
     sol.cycled = cycled
@@ -449,6 +489,7 @@ def solve_game(
     sol.value = H.score[rB, best] if pursuer_deciding else -H.score[rB, best]
     sol.stalled = H.stalled[rB, best]
     sol.capped_starts = capped
+    sol.tied = tied
     return sol
 
 
@@ -465,27 +506,28 @@ def _solve_game_numba(info: TensorDict, opts: GSOptions, sopts: SolverOptions, p
     B, N = info["x_p"].shape[0], opts.N
     dev, dt_ = info["x_p"].device, info["x_p"].dtype
     gtol, feas = sopts.resolved(dt_)
-    dp, r2p = numba_rows(prob_p)
-    de, r2e = numba_rows(prob_e)
+    # fresh target / path arrays: the compiled loop writes the opponent's plans into them
+    dp = numba_rows(prob_p)._replace(tgt=np.zeros((B, 2)), path=np.zeros((B, N, 2)))
+    de = numba_rows(prob_e)._replace(tgt=np.zeros((B, 2)), path=np.zeros((B, N, 2)))
     f64 = lambda t: np.ascontiguousarray(t.detach().to(torch.float64).cpu().numpy())  # noqa: E731
     nanw = np.full((B, N), np.nan)
     wp = nanw if warm_p is None else f64(warm_p)
     we = nanw if warm_e is None else f64(warm_e)
     out = (np.zeros((B, N)), np.zeros((B, N)), np.zeros(B, np.bool_), np.zeros(B, np.int64), np.zeros(B, np.bool_),
            np.zeros(B, np.int64), np.zeros(B), np.zeros(B, np.bool_), np.zeros(B, np.bool_), np.zeros(B, np.int64),
-           np.zeros(B, np.bool_))
+           np.zeros(B, np.bool_), np.zeros(B, np.bool_))
     opt = _opt_vector(sopts, gtol, feas)
-    cg.solve_game(pursuer_deciding, bool(prob_p.spec.risk), ck.RELEVANCE_CODES[prob_p.relevance_name],
-                  dp[0], dp[1], dp[2], r2p, dp[4], dp[5], de[0], de[1], de[2], r2e, f64(info["u_c"]), f64(info["v_c"]),
-                  wp, warm_p is not None, we, opts.n_starts, opts.tol, opts.max_sweeps, opts.viol_tol,
-                  opts.cold_fans == "always", opts.select == "last", sopts.resolved_margin(dt_), sopts.warm_omega, opt,
-                  np.array(SMOOTHING), np.array(PP_SMOOTHING), *out)
-    th_p, th_e, conv, sweeps, cyc, best, value, feasible, stal, capped, kkt = (torch.from_numpy(x).to(dev) for x in out)
+    cg.solve_game(pursuer_deciding, bool(prob_p.spec.risk), ck.RELEVANCE_CODES[prob_p.relevance_name], dp, de,
+                  f64(info["u_c"]), f64(info["v_c"]), wp, warm_p is not None, we, opts.n_starts, opts.tol,
+                  opts.max_sweeps, opts.viol_tol, opts.cold_fans == "always", opts.select == "last", opts.tie_tol,
+                  sopts.resolved_margin(dt_), sopts.warm_omega, opt, np.array(SMOOTHING), np.array(PP_SMOOTHING), *out)
+    th_p, th_e, conv, sweeps, cyc, best, value, feasible, stal, capped, kkt, tied = (torch.from_numpy(x).to(dev)
+                                                                                       for x in out)
     th_p, th_e, value = th_p.to(dt_), th_e.to(dt_), value.to(dt_)
     sol = _finish(info, opts, "pursuer" if pursuer_deciding else "evader", th_p, th_e, conv & kkt, sweeps, feasible,
                   feasible)
     sol.cycled, sol.sweep_capped, sol.chosen_sweep = cyc, ~conv & ~cyc, best
-    sol.value, sol.stalled, sol.capped_starts = value, stal, capped
+    sol.value, sol.stalled, sol.capped_starts, sol.tied = value, stal, capped, tied
     return sol
 
 
@@ -529,18 +571,38 @@ class _History:
         self.kkt[rows, slot] = kkt
         self.stalled[rows, slot] = stalled
 
-    def best(self, viol_tol: float) -> tuple[Tensor, Tensor]:
-        """Per row the slot of the best feasible iterate (ties: the later sweep; the least violating one where
-        none is feasible) and whether it is feasible."""
+    def best(self, viol_tol: float, tie_tol: float = 0.0, gap: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
+        """Per row the slot of the best feasible iterate, whether it is feasible (the least violating one where
+        none is feasible) and whether the tie rule chose it (``tied``: another slot than by value alone).
+
+        Values within ``tie_tol (1 + |best|)`` of the best count as equal (``GSOptions.tie_tol``); among them the
+        smallest ``gap [B, S]`` wins (the deciding player's running-gap key, :func:`_running_gap`), then the
+        later sweep."""
         S = self.score.shape[1]
+        inf = torch.full_like(self.score, float("inf"))
         feas = (self.viol <= viol_tol) & torch.isfinite(self.score)
         any_f = feas.any(-1)
-        key = torch.where(any_f.unsqueeze(-1), torch.where(feas, self.score, torch.full_like(self.score, float("inf"))),
-                          torch.where(torch.isfinite(self.score), self.viol, torch.full_like(self.viol, float("inf"))))
+        key = torch.where(any_f.unsqueeze(-1), torch.where(feas, self.score, inf),
+                          torch.where(torch.isfinite(self.score), self.viol, inf))
         # later sweeps win ties: argmin over the reversed slot order
-        rev = key.flip(-1)
-        best = (S - 1) - rev.argmin(-1)
-        return best, feas.gather(1, best.unsqueeze(-1)).squeeze(-1)
+        by_value = (S - 1) - key.flip(-1).argmin(-1)
+        best = by_value
+        if gap is not None and tie_tol > 0:
+            kmin = key.amin(-1, keepdim=True)
+            near = feas & (key <= kmin + tie_tol * (1.0 + kmin.abs())) & any_f.unsqueeze(-1)
+            key = torch.where(any_f.unsqueeze(-1), torch.where(near, gap, inf), key)
+            best = (S - 1) - key.flip(-1).argmin(-1)
+        return best, feas.gather(1, best.unsqueeze(-1)).squeeze(-1), best != by_value
+
+
+def _running_gap(x_p: Tensor, th_p: Tensor, u_c: Tensor, x_e: Tensor, th_e: Tensor, v_c: Tensor, dt: Tensor) -> Tensor:
+    """Mean distance between the two plans over the horizon samples, ``[B, S]`` for ``th_* [B, S, N]``: the
+    tie-break of equal game values (a smaller one closes in earlier; the paper's original payoff is the
+    capture time, eq. tc_cost)."""
+    lead = lambda t: t.unsqueeze(1)  # noqa: E731
+    Xp = plan_positions(lead(x_p), th_p, lead(u_c), lead(dt))
+    Xe = plan_positions(lead(x_e), th_e, lead(v_c), lead(dt))
+    return torch.linalg.vector_norm(Xp - Xe, dim=-1).mean(-1)
 
 
 def _finish(info, opts, deciding, th_p, th_e, converged, sweeps, feas_p, feas_e, model=pure_pursuit_rollout,
@@ -554,13 +616,13 @@ def _finish(info, opts, deciding, th_p, th_e, converged, sweeps, feas_p, feas_e,
         w0 = nominal_obstacle(info["x_w0"], info["rho_bar"], info["t"])
         X, x0, feas = X_p, info["x_p"], feas_p
         if objective is None:
-            objective = pursuer_problem(info, X_e[:, -1], opts, True).objective(th_p)
+            objective = _sub(pursuer_problem(info, X_e[:, -1], opts, True), None, X_e).objective(th_p)
     else:
         w = true_obstacle(info["x_w0"].unsqueeze(-2), info["rho"].unsqueeze(-2), t_h)
         w0 = true_obstacle(info["x_w0"], info["rho"], info["t"])
         X, x0, feas = X_e, info["x_e"], feas_e
         if objective is None:
-            objective = evader_problem(info, X_p[:, -1], opts, True).objective(th_e)
+            objective = _sub(evader_problem(info, X_p[:, -1], opts, True), None, X_p).objective(th_e)
     r_o = info["r_o"]
     viol = (r_o.unsqueeze(-1) ** 2 - ((X - w) ** 2).sum(-1)).amax(-1).clamp_min(0.0)
     seg = segment_violation(x0, X, w0, w, r_o)

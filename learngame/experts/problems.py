@@ -57,6 +57,8 @@ class ProblemSpec(NamedTuple):
     model: PursuerModel
     builtin_model: bool
     """``model`` is :func:`pure_pursuit_rollout` (closed-form derivatives, compilable)."""
+    capture: bool = False
+    """The capture-aware payoff :func:`capture_payoff` instead of the paper's ``J = |x^{k+N} - y|``."""
 
 
 def _ex(t: Tensor, extra: int) -> Tensor:
@@ -77,6 +79,47 @@ def _norm_derivs(d: Tensor, delta: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     eye = torch.eye(2, dtype=d.dtype, device=d.device)
     H = (eye - u.unsqueeze(-1) * u.unsqueeze(-2)) / n[..., None, None]
     return n, u, H
+
+
+def capture_payoff(n: Tensor, eps: Tensor, c_dt: Tensor, soft: Tensor) -> Tensor:
+    """The capture-aware horizon payoff ``C`` (``objective: capture``) from the players' distances ``n [M, ..., N]``
+    at the horizon samples: the capture time still to go, in distance units (times ``c = u_c - v_c``),
+
+        C = c dt sum_i sigmoid((n_i - eps) / s) + s softplus((n_N - eps) / s),
+
+    a soft "not yet captured" count over the horizon plus the distance to go beyond it (pure pursuit closes at
+    ``c``) -- the fine-tuning trainer's pursuit term (``learngame.training.losses.PursuerLoss``) without its
+    ``min(., c T_left)`` (the time limit is not in the information sets). The pursuer minimises it, the evader
+    maximises it; with ``s -> 0`` it is ``c`` times the capture time of the two plans (eq. tc_cost) where they
+    meet inside the horizon and ``n_N - eps`` beyond it, so capturing early beats arriving on time at step N.
+    ``eps, c_dt, soft [M]``."""
+    sh = lambda t: t.reshape(t.shape[:1] + (1,) * (n.dim() - 1))  # noqa: E731
+    z = (n - sh(eps)) / sh(soft)
+    return sh(c_dt).squeeze(-1) * torch.sigmoid(z).sum(-1) + soft.reshape(z.shape[:1] + (1,) * (z.dim() - 2)) * \
+        torch.nn.functional.softplus(z[..., -1])
+
+
+def _capture_terms(D: Tensor, eps: Tensor, c_dt: Tensor, soft: Tensor, smooth: Tensor):
+    """``C`` of :func:`capture_payoff` with smoothed norms of ``D = x - y [M, N, 2]``, and its per-sample position
+    gradients ``[M, N, 2]`` and Hessian blocks ``[M, N, 2, 2]`` (every term is a function ``f_i(n_i)``:
+    ``f' u`` and ``f'' u u^T + f' (I - u u^T) / n``)."""
+    n, u, Hn = _norm_derivs(D, smooth)
+    s = soft.unsqueeze(-1)
+    z = (n - eps.unsqueeze(-1)) / s
+    sg = torch.sigmoid(z)
+    s1 = sg * (1.0 - sg)
+    s2 = s1 * (1.0 - 2.0 * sg)
+    cd = c_dt.unsqueeze(-1)
+    f1 = cd * s1 / s
+    f2 = cd * s2 / (s * s)
+    last = torch.zeros_like(n)
+    last[:, -1] = 1.0
+    f1 = f1 + last * sg
+    f2 = f2 + last * s1 / s
+    val = (cd * sg).sum(-1) + soft * torch.nn.functional.softplus(z[:, -1])
+    G = f1.unsqueeze(-1) * u
+    H = f2[..., None, None] * (u.unsqueeze(-1) * u.unsqueeze(-2)) + f1[..., None, None] * Hn
+    return val, G, H
 
 
 def chain_to_headings(theta: Tensor, step: Tensor, GX: Tensor, HX: Tensor) -> tuple[Tensor, Tensor]:
@@ -177,7 +220,10 @@ def value(spec: ProblemSpec, T: dict[str, Tensor], theta: Tensor) -> Tensor:
         J = _smooth_norm(xh[..., -1, :] - X[..., -1, :], sm)
         D = -_smooth_norm(xh[..., -1, :] - _ex(T["w_end"], extra), sm)
         return -(_ex(T["alpha_o"], extra) * J + _ex(T["alpha_d"], extra) * D)
-    J = _smooth_norm(X[..., -1, :] - _ex(T["target"], extra), sm)
+    if spec.capture:
+        J = capture_payoff(_smooth_norm(X - _ex(T["path"], extra), sm), T["eps"], T["c_dt"], T["soft"])
+    else:
+        J = _smooth_norm(X[..., -1, :] - _ex(T["target"], extra), sm)
     if spec.kind == "evader":
         return -J
     if spec.risk:
@@ -197,11 +243,17 @@ def derivs(spec: ProblemSpec, T: dict[str, Tensor], theta: Tensor, GX: Tensor, H
         grad, hess = chain_to_headings(theta, step, GX, HX)
         return f, grad + gf, hess + hf
     X = positions(T, theta)
-    n, u, H = _norm_derivs(X[:, -1, :] - T["target"], T["smooth"])
     sign = -1.0 if spec.kind == "evader" else 1.0
-    f = sign * n
-    GX = torch.cat([GX[:, :-1], (GX[:, -1] + sign * u).unsqueeze(1)], 1)
-    HX = torch.cat([HX[:, :-1], (HX[:, -1] + sign * H).unsqueeze(1)], 1)
+    if spec.capture:
+        n, u, H = _capture_terms(X - T["path"], T["eps"], T["c_dt"], T["soft"], T["smooth"])
+        f = sign * n
+        GX = GX + sign * u
+        HX = HX + sign * H
+    else:
+        n, u, H = _norm_derivs(X[:, -1, :] - T["target"], T["smooth"])
+        f = sign * n
+        GX = torch.cat([GX[:, :-1], (GX[:, -1] + sign * u).unsqueeze(1)], 1)
+        HX = torch.cat([HX[:, :-1], (HX[:, -1] + sign * H).unsqueeze(1)], 1)
     if spec.kind == "pursuer" and spec.risk:
         rv, rG, rH = risk_terms(T, spec.relevance_name, X, 2)
         f = f + rv
@@ -313,6 +365,14 @@ class HorizonProblem:
     """``[M]`` squared radius the samples must keep (``r_o^2``, larger with a safety margin)."""
     target: Tensor | None = None
     """``[M, 2]`` the opponent's planned endpoint ``x^{k+N}`` (pursuer / evader kinds)."""
+    path: Tensor | None = None
+    """``[M, N, 2]`` the opponent's planned positions (``objective: capture``; ``None``: the paper's payoff)."""
+    eps: Tensor | None = None
+    """``[M]`` capture radius (capture payoff)."""
+    c_dt: Tensor | None = None
+    """``[M]`` ``(u_c - v_c) dt``: the weight of one not-yet-captured sample (capture payoff)."""
+    soft: Tensor | float = 0.05
+    """``s [M]``: width of the soft capture indicator (capture payoff)."""
     risk_P: Tensor | None = None
     """``[M, N, 2, 2]`` ``K_i^T Q K_i`` with ``S_g = (K_i (x_p - x_w))^T``; ``None`` when ``Q = 0`` everywhere."""
     r_o: Tensor | None = None
@@ -344,7 +404,7 @@ class HorizonProblem:
 
     def __post_init__(self) -> None:
         like = self.x0
-        for name in ("smooth", "pp_smooth"):
+        for name in ("smooth", "pp_smooth", "soft"):
             if not isinstance(getattr(self, name), Tensor):
                 setattr(self, name, torch.full((like.shape[0],), float(getattr(self, name)), dtype=like.dtype,
                                                device=like.device))
@@ -366,7 +426,8 @@ class HorizonProblem:
     @property
     def spec(self) -> ProblemSpec:
         return ProblemSpec(self.kind, self.kind == "pursuer" and self.risk_P is not None, self.relevance_name,
-                           self.pursuer_model, self.pursuer_model is pure_pursuit_rollout)
+                           self.pursuer_model, self.pursuer_model is pure_pursuit_rollout,
+                           self.path is not None and self.kind != "deceptive")
 
     def _tensor_fields(self) -> list[str]:
         return [n for n in _FIELD_NAMES if isinstance(getattr(self, n), Tensor)]
@@ -420,7 +481,10 @@ class HorizonProblem:
             J = torch.linalg.vector_norm(xh[:, -1] - X[:, -1], dim=-1)
             D = -torch.linalg.vector_norm(xh[:, -1] - self.w_end, dim=-1)
             return self.alpha_o * J + self.alpha_d * D
-        J = torch.linalg.vector_norm(X[:, -1] - self.target, dim=-1)
+        if self.spec.capture:
+            J = capture_payoff(torch.linalg.vector_norm(X - self.path, dim=-1), self.eps, self.c_dt, self.soft)
+        else:
+            J = torch.linalg.vector_norm(X[:, -1] - self.target, dim=-1)
         if self.kind == "pursuer" and self.Q is not None:
             J = J + rhc_risk(X, self.w, self.rho_bar, self.t_h, self.r_o, self.Q, self.polar, self.relevance_name)
         return J
@@ -432,6 +496,8 @@ class HorizonProblem:
             xh = self.pursuit_path(theta)
             return torch.minimum(torch.linalg.vector_norm(xh[:, -1] - X[:, -1], dim=-1),
                                  torch.linalg.vector_norm(xh[:, -1] - self.w_end, dim=-1))
+        if self.spec.capture:
+            return torch.linalg.vector_norm(X - self.path, dim=-1).amin(-1)
         return torch.linalg.vector_norm(X[:, -1] - self.target, dim=-1)
 
     def chase_distance(self, theta: Tensor) -> Tensor:

@@ -231,11 +231,13 @@ def random_info(game: str, B: int, seed: int = 0, dtype: torch.dtype = torch.flo
     return TensorDict(data, batch_size=[B])
 
 
-def random_inner_problems(game: str, B: int, N: int = 10, seed: int = 0, dtype: torch.dtype = torch.float64):
+def random_inner_problems(game: str, B: int, N: int = 10, seed: int = 0, dtype: torch.dtype = torch.float64,
+                          objective: str = "paper"):
     """``(problem, base heading)`` for ``B`` random single optimisations of ``game`` (see :data:`GAMES`):
-    the opponent's planned endpoint is drawn uniformly within his reach."""
+    the opponent's planned endpoint is drawn uniformly within his reach; with ``objective="capture"`` (pursuer
+    and evader kinds) his planned path is a random heading sequence from his position instead."""
     info = random_info(game, B, seed, dtype)
-    opts = GSOptions(N=N)
+    opts = GSOptions(N=N, objective=objective)
     g = torch.Generator().manual_seed(seed + 1)
     ang = 2 * math.pi * torch.rand(B, generator=g, dtype=dtype)
     rad = torch.rand(B, generator=g, dtype=dtype).sqrt()
@@ -253,4 +255,11 @@ def random_inner_problems(game: str, B: int, N: int = 10, seed: int = 0, dtype: 
         base = _heading(info["x_p"], info["x_e"])
     else:
         raise ValueError(f"unknown game {game!r}; choose from {GAMES}")
+    if prob.path is not None:  # the capture payoff: a random opponent path (heading sequence) near the line of sight
+        opp, speed = (info["x_e"], info["v_c"]) if game.startswith("P") else (info["x_p"], info["u_c"])
+        head = _heading(opp, prob.x0) + math.pi * (game.startswith("P"))
+        th = head.unsqueeze(-1) + 0.8 * torch.randn(B, N, generator=g, dtype=dtype)
+        prob.path = plan_positions(opp, th, speed, info["dt"])
+        prob.target = prob.path[:, -1]
+        base = _heading(prob.x0, prob.target) if game.startswith("P") else _heading(prob.target, prob.x0)
     return prob, base

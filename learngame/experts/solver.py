@@ -185,7 +185,7 @@ def _iteration_fn(spec: ProblemSpec, use_compile: bool, device: torch.device, ba
     eager = _tr_iteration if method == "trust_region" else _iteration
     if not use_compile or not spec.builtin_model:
         return eager
-    key = (spec.kind, spec.risk, spec.relevance_name, device.type, backend, method)
+    key = (spec.kind, spec.risk, spec.relevance_name, spec.capture, device.type, backend, method)
     if device.type in _COMPILE_FAILED:
         return eager
     fn = _COMPILED.get(key)
@@ -625,18 +625,22 @@ def _np(t: Tensor | None, shape: tuple[int, ...]) -> np.ndarray:
     return np.ascontiguousarray(t.detach().to(torch.float64).numpy())
 
 
-def numba_rows(prob: HorizonProblem, K: int = 1) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
-    """The problem's per-instance data as float64 arrays for :mod:`learngame.experts.cpu_kernels`, each row
-    repeated ``K`` times: ``((x0, a, w, target, P, r_o, x_p0, b, w_end, alpha_o, alpha_d), r2)``."""
+def numba_rows(prob: HorizonProblem):
+    """The problem's per-instance data as float64 arrays for :mod:`learngame.experts.cpu_kernels`
+    (:class:`~learngame.experts.cpu_kernels.Data`)."""
+    from learngame.experts.cpu_kernels import Data
+
     M, N = prob.M, prob.N
-    rep = (lambda x: np.repeat(x, K, axis=0)) if K > 1 else (lambda x: x)
-    data = (
-        _np(prob.x0, (M, 2)), _np(prob.speed * prob.dt, (M,)), _np(prob.w, (M, N, 2)), _np(prob.target, (M, 2)),
-        _np(prob.risk_P, (M, N, 2, 2)), _np(prob.r_o, (M,)), _np(prob.x_p0, (M, 2)),
-        _np(None if prob.u_c is None else prob.u_c * prob.dt, (M,)), _np(prob.w_end, (M, 2)),
-        _np(prob.alpha_o, (M,)), _np(prob.alpha_d, (M,)),
+    cap = np.zeros((M, 3))
+    if prob.spec.capture:
+        cap = np.ascontiguousarray(torch.stack([prob.eps, prob.c_dt, prob.soft], -1).detach().to(torch.float64).numpy())
+    return Data(
+        x0=_np(prob.x0, (M, 2)), a=_np(prob.speed * prob.dt, (M,)), w=_np(prob.w, (M, N, 2)), r2=_np(prob.r2, (M,)),
+        tgt=_np(prob.target, (M, 2)), path=_np(prob.path if prob.spec.capture else None, (M, N, 2)), cap=cap,
+        P=_np(prob.risk_P, (M, N, 2, 2)), r_o=_np(prob.r_o, (M,)), xp0=_np(prob.x_p0, (M, 2)),
+        b=_np(None if prob.u_c is None else prob.u_c * prob.dt, (M,)), w_end=_np(prob.w_end, (M, 2)),
+        ao=_np(prob.alpha_o, (M,)), ad=_np(prob.alpha_d, (M,)),
     )
-    return tuple(np.ascontiguousarray(rep(x)) for x in data), np.ascontiguousarray(rep(_np(prob.r2, (M,))))
 
 
 def _multistart_numba(
@@ -649,14 +653,14 @@ def _multistart_numba(
     out_dtype, dev = starts.dtype, starts.device
     gtol, feas = opts.resolved(out_dtype)
     spec = prob.spec
-    data, r2 = numba_rows(prob)
+    data = numba_rows(prob)
     mask = np.ones((M, K), np.bool_) if start_mask is None else np.ascontiguousarray(start_mask.cpu().numpy())
     warm = lam0 is not None
     lam = _np(lam0, (M, N)) if warm else np.zeros((M, N))
     mu = (np.full(M, opts.mu0) if mu0 is None else _np(mu0, (M,))) if warm else np.zeros(M)
     out = _numba_out(M, N)
     ck.multistart(ck.KIND_CODES[spec.kind], bool(spec.risk), ck.RELEVANCE_CODES[spec.relevance_name],
-                  np.arange(M), *data, r2, opts.resolved_margin(out_dtype),
+                  np.arange(M), data, opts.resolved_margin(out_dtype),
                   np.ascontiguousarray(starts.detach().to(torch.float64).numpy()), mask, lam, mu, opts.warm_omega,
                   viol_tol, _opt_vector(opts, gtol, feas), np.array(SMOOTHING), np.array(PP_SMOOTHING), *out)
     return _numba_result(out, out_dtype, dev)

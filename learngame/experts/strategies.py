@@ -56,6 +56,14 @@ class RHCSettings:
     """Reuse the previous decision's plans (shifted one step)."""
     max_iter: int = 100
     """Newton iterations per single optimisation (per start)."""
+    objective: str = "paper"
+    """The RHC payoff of Pursuer_Game / Evader_Game: ``paper`` (``|x_p^{k+N} - x_e^{k+N}|``, Sec. 5.1) or
+    ``capture`` (a soft count of the not-yet-captured horizon samples plus the distance to go, times
+    ``u_c - v_c``: :func:`learngame.experts.problems.capture_payoff`). E_d keeps the paper's."""
+    tie_tol: float = 1e-6
+    """Game values of visited Gauss-Seidel iterates within ``tie_tol (1 + |v|)`` count as equal; the tie goes to
+    the plan pair closer on average over the horizon (pursuer; farther for the evader). 0: the later sweep
+    (the rule before issue 22)."""
     backend: str = "auto"
     """Inner solver: ``numba`` (compiled scalar code, CPU), ``torch`` (batched tensor ops, any device) or
     ``auto`` (numba for CPU float64 work when installed, else torch)."""
@@ -77,6 +85,10 @@ class RHCSettings:
             raise ConfigError(f"{prefix}.max_iter: must be >= 1, got {self.max_iter}")
         if self.margin < 0:
             raise ConfigError(f"{prefix}.margin: must be >= 0, got {self.margin}")
+        if self.objective not in ("paper", "capture"):
+            raise ConfigError(f"{prefix}.objective: must be 'paper' or 'capture', got {self.objective!r}")
+        if not 0 <= self.tie_tol < 1e-2:
+            raise ConfigError(f"{prefix}.tie_tol: must be in [0, 1e-2), got {self.tie_tol}")
         if self.relevance is not None and self.relevance not in RELEVANCE_FUNCTIONS:
             raise ConfigError(f"{prefix}.relevance: unknown {self.relevance!r}; choose from {sorted(RELEVANCE_FUNCTIONS)}")
         if self.risk_time not in ("absolute", "horizon"):
@@ -130,7 +142,9 @@ class _RHCBase(Strategy):
         self.opts = GSOptions(
             N=settings.N, tol=settings.tol, max_sweeps=settings.max_sweeps, n_starts=settings.n_starts,
             margin=settings.margin, safe_segments=settings.safe_segments,
-            relevance=settings.relevance or scenario.relevance, risk_time=settings.risk_time, solver=SolverOptions(max_iter=settings.max_iter, backend=settings.backend),
+            relevance=settings.relevance or scenario.relevance, risk_time=settings.risk_time, tie_tol=settings.tie_tol,
+            objective=settings.objective,
+            solver=SolverOptions(max_iter=settings.max_iter, backend=settings.backend),
         )
         self._warm_p: Tensor | None = None
         self._warm_e: Tensor | None = None
@@ -221,7 +235,7 @@ class _RHCBase(Strategy):
             {"action": cast(act), "lookahead": cast(look), "lookahead_opponent": cast(opp)}, batch_size=info.batch_size
         )
         for k in ("converged", "sweeps", "violation", "feasible", "seg_violation", "cycled", "stalled",
-                  "chosen_sweep"):
+                  "chosen_sweep", "tied"):
             out[k] = stats[k].to(like.device)
         return out
 
