@@ -61,6 +61,24 @@ def worker(root: Path, batch: int, overrides: list[str], out_json: Path) -> None
                "config_sha256": hashlib.sha256(cfg_path.read_bytes()).hexdigest()[:12], "steps": steps,
                "decisions": 2 * steps, "wall_s": wall, "decisions_per_s": 2 * steps / wall, "chatter_deg": CHATTER_DEG}
         row = data["episode"]
+        # issue 22's states: decisions the Gauss-Seidel tie rule decided (this tree's 'tied' output, if it has
+        # one), the evader inside the pursuer's reach (gap < (u_c - v_c) N dt + eps), exactly axis-aligned lines of
+        # sight; and the timeouts of the P_r episodes (Q != 0)
+        keys = data["pursuer"].keys()
+        for player in ("pursuer", "evader"):
+            if "tied" in data[player].keys():
+                res[f"{player}_tied_k"] = int(data[player, "tied"].sum())
+        info = data["pursuer", "info"]
+        d = info["x_e"] - info["x_p"]
+        N = data["pursuer", "lookahead"].shape[1] if "lookahead" in keys else 10
+        reach = (info["u_c"] - info["v_c"]) * N * info["dt"] + info["eps"]
+        res["reachable_k"] = int((torch.linalg.vector_norm(d, dim=-1) < reach).sum())
+        res["axis_aligned_k"] = int(((d == 0).any(-1)).sum())
+        first = torch.ones_like(row, dtype=torch.bool)  # one row per episode (its first decision)
+        first[1:] = row[1:] != row[:-1]
+        qs = data["params", "Q"].flatten(1).abs().amax(-1) > 0
+        res["pr_episodes"] = int((qs & first).sum())
+        res["pr_timeouts"] = int((qs & first & (data["outcome"] == 4)).sum())
         for player in ("pursuer", "evader"):
             prev, nxt = expert_turns(data[player, "action"], row)
             res[f"{player}_chatter_k"] = int((torch.maximum(prev, nxt) > CHATTER_DEG).sum())
@@ -136,19 +154,28 @@ def main(argv: list[str] | None = None) -> int:
         row = {"tree": name, "reps": len(rs), "decisions": rs[0]["decisions"], "decisions_per_s": rate_ci(per),
                "pursuer_chatter": proportion_ci(sum(r["pursuer_chatter_k"] for r in rs), n),
                "pursuer_chatter_prev": proportion_ci(sum(r["pursuer_chatter_prev_k"] for r in rs), n),
-               "evader_chatter": proportion_ci(sum(r["evader_chatter_k"] for r in rs), n)}
+               "evader_chatter": proportion_ci(sum(r["evader_chatter_k"] for r in rs), n),
+               "reachable": proportion_ci(sum(r["reachable_k"] for r in rs), n),
+               "axis_aligned": proportion_ci(sum(r["axis_aligned_k"] for r in rs), n),
+               "pr_timeouts": proportion_ci(sum(r.get("pr_timeouts", 0) for r in rs), sum(r.get("pr_episodes", 0)
+                                                                                          for r in rs))}
+        if all("pursuer_tied_k" in r for r in rs):
+            row["pursuer_tied"] = proportion_ci(sum(r["pursuer_tied_k"] for r in rs), n)
         if name != "current":
             # paired by repetition (interleaved): geometric mean of (this tree's time / current's) per decision
             row["speedup_current_vs_this"] = paired_log_ratio_ci(per, [r["wall_s"] / r["decisions"] for r in runs["current"]])
         rows.append(row)
         print(json.dumps({"summary": row}, default=float), flush=True)
     print("\n| tree | B | decisions | decisions/s | pursuer chatter (prev or next > 30 deg) | pursuer turns > 30 deg "
-          "from previous | evader chatter | current / this |")
-    print("|---|---|---|---|---|---|---|---|")
+          "from previous | evader chatter | P_r timeouts (episodes) | pursuer decisions by the tie rule | evader "
+          "within reach | axis-aligned LOS | current / this |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         sp = fmt(r["speedup_current_vs_this"]) + "x" if "speedup_current_vs_this" in r else "-"
+        tied = fmt(r["pursuer_tied"]) if "pursuer_tied" in r else "-"
         print(f"| {r['tree']} | {args.batch_size} | {r['decisions']} | {fmt(r['decisions_per_s'])} | "
-              f"{fmt(r['pursuer_chatter'])} | {fmt(r['pursuer_chatter_prev'])} | {fmt(r['evader_chatter'])} | {sp} |")
+              f"{fmt(r['pursuer_chatter'])} | {fmt(r['pursuer_chatter_prev'])} | {fmt(r['evader_chatter'])} | "
+              f"{fmt(r['pr_timeouts'])} | {tied} | {fmt(r['reachable'])} | {fmt(r['axis_aligned'])} | {sp} |")
     return 0
 
 

@@ -351,10 +351,11 @@ def bench_agreement(game: str, n: int, N: int, seed: int, peers: dict, progress:
 # ------------------------------------------------------------------------------------------------
 
 
-def bench_inner(game: str, M: int, N: int, seed: int, peers: dict, fixtures: Path | None, progress: bool) -> dict:
+def bench_inner(game: str, M: int, N: int, seed: int, peers: dict, fixtures: Path | None, progress: bool,
+                families: tuple[str, ...] = FAMILIES) -> dict:
     opts = PeerOptions(N=N)
     n_starts = 9 if game == "E_d" else opts.n_starts
-    s = sample_inner(game, M, N, seed)
+    s = sample_inner(game, M, N, seed, families)
     probs = [s.problem(m, opts) for m in range(M)]
     starts = np.stack([expert_starts(probs[m], s.base_heading(m), n_starts) for m in range(M)])
     tp = adapter.torch_inner_problem(game, adapter.to_tensordict(s.info),
@@ -374,7 +375,7 @@ def bench_inner(game: str, M: int, N: int, seed: int, peers: dict, fixtures: Pat
                          progress=progress)
     sign = probs[0].sign
     minimise = sign > 0
-    row = {"section": "inner", "game": game, "N": N, "instances": M, "torch_s": t_torch,
+    row = {"section": "inner", "game": game, "N": N, "instances": M, "families": list(families), "torch_s": t_torch,
            **{f"{k}_s": v for k, v in t_peer.items()},
            "torch_converged": float(tr["converged"].mean()), "torch_max_violation": float(tr["violation"].max())}
     bad = []
@@ -396,7 +397,8 @@ def bench_inner(game: str, M: int, N: int, seed: int, peers: dict, fixtures: Pat
         row[f"{who}_within_1e-3_of_reference"] = proportion_ci(ok, n_cmp)
         row[f"{who}_infeasible_where_reference_feasible"] = inf_where
     # the acceptance measure: against the best of both peers
-    ok = n_cmp = 0
+    ok = n_cmp = better = 0
+    fam_ok, fam_n, worse_peer = np.zeros(3), np.zeros(3), []
     for m in range(M):
         feas = [res[k][m][0] for k in peers if res[k][m][1]]
         if not feas:
@@ -404,8 +406,19 @@ def bench_inner(game: str, M: int, N: int, seed: int, peers: dict, fixtures: Pat
         n_cmp += 1
         best = min(feas) if minimise else max(feas)
         v, f = res["torch"][m]
-        ok += f and gap(v, best, minimise) <= REL_TOL
+        g = gap(v, best, minimise) if f else math.inf
+        ok += g <= REL_TOL
+        better += g < -REL_TOL
+        f_ = int(s.family[m])
+        fam_n[f_] += 1
+        fam_ok[f_] += g <= REL_TOL
+        if g > REL_TOL:
+            worse_peer.append([int(m), float(g), FAMILIES[f_]])
     row["torch_within_1e-3_of_best_peer"] = proportion_ci(ok, n_cmp)
+    row["torch_better_than_best_peer_by_1e-3"] = better
+    row["torch_vs_best_peer_by_family"] = {FAMILIES[f]: proportion_ci(int(fam_ok[f]), int(fam_n[f])) for f in range(3)
+                                           if fam_n[f]}
+    row["torch_worse_than_best_peer"] = worse_peer
     bad.sort(reverse=True)
     row["torch_worse_instances"] = [[int(m), float(g), FAMILIES[int(s.family[m])]] for g, m in bad[:8]]
     if fixtures is not None and bad:
@@ -484,6 +497,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--inner", type=int, default=None, help="inner instances per game and N (0 = skip)")
     ap.add_argument("--inner-N", type=int, nargs="*", default=[5, 10])
     ap.add_argument("--inner-games", nargs="*", default=list(INNER_GAMES), choices=INNER_GAMES)
+    ap.add_argument("--inner-families", nargs="*", default=list(FAMILIES), choices=FAMILIES,
+                    help="state families of the inner instances (e.g. near_obstacle only)")
     ap.add_argument("--sections", nargs="*", default=["speed", "agreement", "inner"])
     ap.add_argument("--N", type=int, default=10, help="horizon of the speed and agreement sections")
     ap.add_argument("--seed", type=int, default=0)
@@ -520,7 +535,8 @@ def main(argv: list[str] | None = None) -> int:
     if "inner" in args.sections and n_inner > 0:
         for N in args.inner_N:
             for g in args.inner_games:
-                inner.append(bench_inner(g, n_inner, N, args.seed + 2000, peers, args.save_fixtures, args.progress))
+                inner.append(bench_inner(g, n_inner, N, args.seed + 2000, peers, args.save_fixtures, args.progress,
+                                         tuple(args.inner_families)))
     against = []
     if "against" in args.sections:
         if not args.against:
@@ -552,11 +568,12 @@ def main(argv: list[str] | None = None) -> int:
                   f"{r['torch_infeasible_where_peer_feasible']} | {r['gap_max']:.2g} |")
     if inner:
         cols = ["torch", *names]
-        print("\n| inner game | N | n | torch vs best peer | " + " | ".join(f"{k} vs reference" for k in cols)
-              + " | torch infeasible (ref feasible) |")
-        print("|---|---|---|---|" + "---|" * len(cols) + "---|")
+        print("\n| inner game | N | n | torch vs best peer | torch better than best peer | "
+              + " | ".join(f"{k} vs reference" for k in cols) + " | torch infeasible (ref feasible) |")
+        print("|---|---|---|---|---|" + "---|" * len(cols) + "---|")
         for r in inner:
             print(f"| {r['game']} | {r['N']} | {r['instances']} | {fmt(r['torch_within_1e-3_of_best_peer'])} | "
+                  f"{r['torch_better_than_best_peer_by_1e-3']} | "
                   + " | ".join(fmt(r[f"{k}_within_1e-3_of_reference"]) for k in cols)
                   + f" | {r['torch_infeasible_where_reference_feasible']} |")
     return 0

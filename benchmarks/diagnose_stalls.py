@@ -307,9 +307,15 @@ def main(argv: list[str] | None = None) -> int:
     res = play(params, settings, scenario, record=True)
     wall_cl = time.perf_counter() - t0
     loop_rows = []
+    dec = res.decisions
+    dq = qs[dec["row"]]
     for q in args.Q:
         rows = (qs == q).nonzero().squeeze(-1)
-        loop_rows.append(emit({"section": "closed_loop", "Q": q, **outcome_row(res, rows), "wall_s": wall_cl}))
+        r = {"section": "closed_loop", "Q": q, **outcome_row(res, rows), "wall_s": wall_cl, "decisions": int((dq == q).sum())}
+        out = dec["pursuer", "out"]
+        if "tied" in out.keys():  # issue 22's census: decisions the Gauss-Seidel tie rule decided
+            r["tied"] = proportion_ci(int(out["tied"][dq == q].sum()), int((dq == q).sum()))
+        loop_rows.append(emit(r))
     cmp_rows = []
     for spec in args.compare:
         change = {k: _value(v) for k, v in (kv.split("=", 1) for kv in spec.split(","))}
@@ -436,10 +442,13 @@ def markdown(meta, loop_rows, cmp_rows, dec_rows, summary, game_row, replay, wal
          "uncertainty mask against E_o; pursuer settings: " + (json.dumps(meta["settings"]) if meta["settings"]
                                                                else "defaults"),
          "", "Intervals: 95% Clopper-Pearson for shares, t-intervals for means.", "",
-         "## 1. Closed loop: P_r against E_o", "", "| Q | games | capture | pursuer collision | timeout |",
-         "|---|---|---|---|---|"]
+         "## 1. Closed loop: P_r against E_o", "",
+         "| Q | games | capture | pursuer collision | timeout | P_r decisions decided by the tie rule |",
+         "|---|---|---|---|---|---|"]
     for r in loop_rows:
-        L.append(f"| {r['Q']} | {r['n']} | {pct(r['capture'])} | {pct(r['pursuer_collision'])} | {pct(r['timeout'])} |")
+        tied = pct(r["tied"]) + f" of {r['decisions']}" if "tied" in r else "-"
+        L.append(f"| {r['Q']} | {r['n']} | {pct(r['capture'])} | {pct(r['pursuer_collision'])} | {pct(r['timeout'])} "
+                 f"| {tied} |")
     if cmp_rows:
         L += ["", "The same games with P_r's settings changed (paired by game; difference changed - base in "
               "percentage points with Newcombe's hybrid score interval, games taken as independent pairs; exact "

@@ -104,6 +104,16 @@ def test_peer_starts_are_the_expert_starts():
         np.testing.assert_allclose(zigzag_start(x0[b].numpy(), tgt[b].numpy(), float(step[b]), 10), ref[b], atol=1e-15)
     ref = adapter.deceptive_starts(base, base + 1.0, 9, 10).numpy()
     np.testing.assert_allclose(deceptive_starts(0.3, 1.3, 9, 10), ref[0], atol=1e-15)
+    # whole inner start sets, P_r with the scattered starts (near the obstacle) and without (out of reach)
+    for N in (5, 10):
+        st = sample_inner("P_r_cartesian", 9, N, seed=8)
+        p = PeerOptions(N=N)
+        tp = adapter.torch_inner_problem("P_r_cartesian", adapter.to_tensordict(st.info), torch.as_tensor(st.target), p)
+        base_t = torch.tensor([st.base_heading(m) for m in range(st.M)], dtype=torch.float64)
+        ref = adapter.inner_problem_starts(tp, base_t, 5).numpy()
+        assert ref.shape[1] == 5 + 1 + p.risk_starts
+        for m in range(st.M):
+            np.testing.assert_allclose(expert_starts(st.problem(m, p), st.base_heading(m), 5), ref[m], atol=1e-13)
 
 
 @pytest.mark.parametrize("game", ["P_r_cartesian", "E_o", "E_d"])

@@ -8,8 +8,8 @@ solver internals only has to re-point this file. Entry points used:
 - ``gauss_seidel.pursuer_problem / evader_problem / deceptive_problem`` and ``HorizonProblem.objective``
   (the torch problems, for the 1e-12 truth checks of the numpy closed forms);
 - ``solver.SolverOptions``, ``solver.solve_multistart(prob, starts, opts, viol_tol)`` (inner solves);
-- ``gauss_seidel.fan_starts / zigzag_start / deceptive_starts`` (only to test that the peers' numpy starts
-  are the expert's);
+- ``gauss_seidel.fan_starts / zigzag_start / deceptive_starts / inner_problem_starts`` (only to test that the
+  peers' numpy starts are the expert's);
 - ``problems.risk_matrices`` (test only) and the strategy classes via ``learngame.strategies.registry``.
 """
 
@@ -36,6 +36,7 @@ HorizonProblem = _problems.HorizonProblem
 fan_starts = _gs.fan_starts
 zigzag_start = _gs.zigzag_start
 deceptive_starts = _gs.deceptive_starts
+inner_problem_starts = _gs.inner_problem_starts
 risk_matrices = _problems.risk_matrices
 
 DTYPE = torch.float64
@@ -57,7 +58,7 @@ def peer_options(s: RHCSettings, relevance: str = "logistic", viol_tol: float | 
     vt = GSOptions().viol_tol if viol_tol is None else viol_tol
     return PeerOptions(N=s.N, tol=s.tol, max_sweeps=s.max_sweeps, n_starts=s.n_starts, margin=s.margin,
                        safe_segments=s.safe_segments, relevance=s.relevance or relevance, risk_time=s.risk_time,
-                       viol_tol=vt, tie_tol=s.tie_tol)
+                       viol_tol=vt, tie_tol=s.tie_tol, risk_starts=s.risk_starts)
 
 
 def gs_options(p: PeerOptions, max_iter: int | None = None) -> Any:

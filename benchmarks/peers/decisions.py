@@ -31,6 +31,8 @@ from .np_problems import (
     heading,
     plan_positions,
     pursuer_problem,
+    risk_near,
+    scatter_starts,
     velocity_change,
     zigzag_start,
 )
@@ -117,11 +119,14 @@ def game_decision(info: dict, opts: PeerOptions, deciding: str, inner, warm_p: n
         pp = base_p.with_target(xe_end)
         if j == 1:
             fan = fan_starts(heading(x_p, xe_end), opts.n_starts, math.pi / 2, N)
+            sc = np.zeros((0, N))
+            if deciding == "pursuer" and opts.risk_starts and risk_near(pp):  # the scattered starts, with the fans
+                sc = scatter_starts(heading(x_p, xe_end), opts.risk_starts, N)
             zig = zigzag_start(x_p, xe_end, u_c * dt, N)
             if wp is None:
-                rp = inner.solve(pp, np.vstack([fan, zig]))
+                rp = inner.solve(pp, np.vstack([fan, zig, sc]))
             else:
-                rp = first_solve(pp, np.vstack([wp[None], zig]), fan, _valid(warm_p))
+                rp = first_solve(pp, np.vstack([wp[None], zig]), np.vstack([fan, sc]), _valid(warm_p))
         else:
             rp = inner.solve(pp, side_starts(pp, th_p, lam_p, heading(x_p, xe_end), math.pi / 4), lam_p)
         xp_end = plan_positions(x_p, rp.theta, u_c, dt)[-1]

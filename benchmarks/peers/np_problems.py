@@ -310,6 +310,7 @@ class PeerOptions:
     risk_time: str = "absolute"
     viol_tol: float = 1e-6
     tie_tol: float = 1e-6
+    risk_starts: int = 8
 
 
 def _f(x) -> float:
@@ -382,8 +383,24 @@ def deceptive_starts(flee: float, to_obstacle: float, n_starts: int, N: int) -> 
                       fan_starts(to_obstacle, max(3, (n_starts + 1) // 2), math.pi / 4, N)])
 
 
-def expert_starts(prob: NpProblem, base: float, n_starts: int) -> np.ndarray:
-    """The cold starts the expert gives one single optimisation (``gauss_seidel.inner_problem_starts``)."""
+def scatter_starts(base: float, K: int, N: int) -> np.ndarray:
+    """``gauss_seidel.scatter_starts`` for one instance: ``[K, N]``, base plus the Weyl-sequence offsets."""
+    from learngame.experts.gauss_seidel import scatter_offsets  # the offsets themselves (plain numbers)
+
+    return base + np.array(scatter_offsets(K, N)).reshape(K, N)
+
+
+def risk_near(prob: NpProblem) -> bool:
+    """``gauss_seidel.risk_near``: risk on and the model obstacle's circle within the horizon's reach."""
+    if prob.P is None or not np.any(prob.P != 0):
+        return False
+    gap = float(np.sqrt(((prob.x0[None] - prob.w) ** 2).sum(1)).min() - math.sqrt(prob.r2))
+    return gap < prob.N * prob.a
+
+
+def expert_starts(prob: NpProblem, base: float, n_starts: int, risk_starts: int = 8) -> np.ndarray:
+    """The cold starts the expert gives one single optimisation (``gauss_seidel.inner_problem_starts``; where the
+    risk is on but the obstacle out of reach, the scattered starts' slots repeat the first start)."""
     N = prob.N
     if prob.kind == "deceptive":
         return deceptive_starts(base, heading(prob.x0, prob.w_end), n_starts, N)
@@ -391,6 +408,9 @@ def expert_starts(prob: NpProblem, base: float, n_starts: int) -> np.ndarray:
     starts = fan_starts(base, n_starts, spread, N)
     if prob.kind == "pursuer":
         starts = np.vstack([starts, zigzag_start(prob.x0, prob.target, prob.a, N)])
+        if risk_starts and prob.P is not None:
+            sc = scatter_starts(base, risk_starts, N) if risk_near(prob) else np.repeat(starts[:1], risk_starts, 0)
+            starts = np.vstack([starts, sc])
     return starts
 
 

@@ -134,13 +134,14 @@ def _payoff(xp, thp, ap, xe, the, ae, cap, Xp, Xe):
 
 
 @njit(cache=True, error_model="numpy")
-def solve_game(pursuer_deciding, risk, rid, Dp, De, up, ue, warm_p, has_wp, warm_e, n_starts, tol, max_sweeps,
+def solve_game(pursuer_deciding, risk, rid, Dp, De, up, ue, warm_p, has_wp, warm_e, n_starts, scatter, tol, max_sweeps,
                viol_tol, cold_always, select_last, tie_tol, margin, warm_omega, opt, sm_st, pp_st, o_thp, o_the, o_conv,
                o_sweeps, o_cyc, o_best, o_value, o_feas, o_stal, o_capped, o_kkt, o_tied):
     """Algorithm 1 for ``B`` decisions (see the module docstring): the pursuer's and the evader's problems
     ``Dp, De`` (:class:`~learngame.experts.cpu_kernels.Data`; their ``tgt`` and ``path`` are overwritten with the
     opponent's plans sweep by sweep), ``up, ue`` the players' speeds; ``warm_p/warm_e [B, N]`` (NaN rows: none;
-    ``has_wp`` False: no pursuer warm slot at all)."""
+    ``has_wp`` False: no pursuer warm slot at all); ``scatter [K, N]``: the offsets of the pursuer's scattered
+    starts (``gauss_seidel.scatter_offsets``)."""
     xp, ap, wp, r2p, Pp, r_o = Dp.x0, Dp.a, Dp.w, Dp.r2, Dp.P, Dp.r_o
     xe, ae, we, r2e = De.x0, De.a, De.w, De.r2
     tgt_p, tgt_e, path_p, path_e = Dp.tgt, De.tgt, Dp.path, De.path
@@ -187,9 +188,12 @@ def solve_game(pursuer_deciding, risk, rid, Dp, De, up, ue, warm_p, has_wp, warm
                 _plan(xe[b], th_e[b], ae[b], path_p[b])
         # --- pursuer's argmin given [v]_{j-1}
         if j == 1:
-            K = n_starts + (2 if has_wp else 1)
+            Ks = scatter.shape[0] if risk else 0
+            K0 = n_starts + (2 if has_wp else 1)
+            K = K0 + Ks
             st = np.empty((M, K, N))
             mk = np.ones((M, K), np.bool_)
+            every = np.ones((M, K), np.bool_)
             for i in range(M):
                 b = rows[i]
                 base = math.atan2(tgt_p[b, 1] - xp[b, 1], tgt_p[b, 0] - xp[b, 0])
@@ -197,19 +201,27 @@ def solve_game(pursuer_deciding, risk, rid, Dp, De, up, ue, warm_p, has_wp, warm
                     st[i, 0] = wpv[b]
                     _zig(xp[b], tgt_p[b], ap[b], N, st[i], 1)
                     _fan(base, n_starts, math.pi / 2, N, st[i], 2)
-                    if not cold_always:
-                        fan = (not ok_p[b]) or _clearance(xp[b], wpv[b], ap[b], wp[b], r2p[b]) < LEAN_CLEARANCE
-                        for k in range(2, K):
-                            mk[i, k] = fan
                 else:
                     _fan(base, n_starts, math.pi / 2, N, st[i], 0)
                     _zig(xp[b], tgt_p[b], ap[b], N, st[i], n_starts)
+                if Ks:  # the scattered starts where the risk is on near the obstacle (gauss_seidel.risk_near)
+                    near = _risk_near(xp[b], ap[b] * N, wp[b], r2p[b], Pp[b])
+                    for k in range(Ks):
+                        every[i, K0 + k] = near
+                        for jj in range(N):
+                            st[i, K0 + k, jj] = base + scatter[k, jj]
+                for k in range(K):
+                    mk[i, k] = every[i, k]
+                if has_wp and not cold_always:
+                    fan = (not ok_p[b]) or _clearance(xp[b], wpv[b], ap[b], wp[b], r2p[b]) < LEAN_CLEARANCE
+                    for k in range(2, K):
+                        mk[i, k] = every[i, k] and fan
             r_th, r_lam, r_mu, r_v, r_cv, r_st, r_cp = _solve(
                 PURSUER, risk, rid, rows, Dp, st, mk, np.zeros((M, N)), np.zeros(M), margin, warm_omega, viol_tol, opt,
                 sm_st, pp_st)
             if has_wp and not cold_always:
-                _poor(PURSUER, risk, rid, rows, Dp, st, mk, margin, warm_omega, viol_tol, opt, sm_st, pp_st, r_th, r_lam,
-                      r_mu, r_v, r_cv, r_st, r_cp)
+                _poor(PURSUER, risk, rid, rows, Dp, st, mk, every, margin, warm_omega, viol_tol, opt, sm_st, pp_st, r_th,
+                      r_lam, r_mu, r_v, r_cv, r_st, r_cp)
         else:
             st, mk = _side(old_p, lam_p, rows, xp, tgt_p, math.pi / 4)
             lm0, mu0 = _take(lam_p, mu_p, rows)
@@ -238,8 +250,8 @@ def solve_game(pursuer_deciding, risk, rid, Dp, De, up, ue, warm_p, has_wp, warm
                 EVADER, False, rid, rows, De, st, mk, np.zeros((M, N)), np.zeros(M), margin, warm_omega, viol_tol, opt,
                 sm_st, pp_st)
             if not cold_always:
-                _poor(EVADER, False, rid, rows, De, st, mk, margin, warm_omega, viol_tol, opt, sm_st, pp_st, e_th, e_lam,
-                      e_mu, e_v, e_cv, e_st, e_cp)
+                _poor(EVADER, False, rid, rows, De, st, mk, np.ones((M, K), np.bool_), margin, warm_omega, viol_tol, opt,
+                      sm_st, pp_st, e_th, e_lam, e_mu, e_v, e_cv, e_st, e_cp)
         else:
             st, mk = _side(old_e, lam_e, rows, tgt_e, xe, math.pi / 3)
             lm0, mu0 = _take(lam_e, mu_e, rows)
@@ -387,14 +399,19 @@ def _side(old, lam, rows, frm, to, spread):
 
 
 @njit(cache=True, error_model="numpy")
-def _poor(kind, risk, rid, rows, D, st, mk, margin, warm_omega, viol_tol, opt, sm_st, pp_st, th, lam, mu, viol, conv,
-          stal, capped):
-    """Re-solve with every start the rows whose reduced first-sweep start set ended poorly (in place)."""
+def _poor(kind, risk, rid, rows, D, st, mk, every, margin, warm_omega, viol_tol, opt, sm_st, pp_st, th, lam, mu, viol,
+          conv, stal, capped):
+    """Re-solve with every start (``every``: the starts there are) the rows whose reduced first-sweep start set
+    ended poorly (in place)."""
     M = rows.shape[0]
     sel = np.zeros(M, np.bool_)
     n = 0
     for i in range(M):
-        if (not mk[i].all()) and (viol[i] > viol_tol or not conv[i]):
+        reduced = False
+        for k in range(mk.shape[1]):
+            if mk[i, k] != every[i, k]:
+                reduced = True
+        if reduced and (viol[i] > viol_tol or not conv[i]):
             sel[i] = True
             n += 1
     if n == 0:
@@ -402,17 +419,35 @@ def _poor(kind, risk, rid, rows, D, st, mk, margin, warm_omega, viol_tol, opt, s
     idx = np.nonzero(sel)[0]
     K, N = st.shape[1], st.shape[2]
     st2 = np.empty((n, K, N))
+    mk2 = np.empty((n, K), np.bool_)
     rows2 = np.empty(n, np.int64)
     for i in range(n):
         st2[i] = st[idx[i]]
+        mk2[i] = every[idx[i]]
         rows2[i] = rows[idx[i]]
-    r_th, r_lam, r_mu, r_v, r_cv, r_st, r_cp = _solve(kind, risk, rid, rows2, D, st2, np.ones((n, K), np.bool_),
-                                                      np.zeros((n, N)), np.zeros(n), margin, warm_omega, viol_tol, opt,
-                                                      sm_st, pp_st)
+    r_th, r_lam, r_mu, r_v, r_cv, r_st, r_cp = _solve(kind, risk, rid, rows2, D, st2, mk2, np.zeros((n, N)),
+                                                      np.zeros(n), margin, warm_omega, viol_tol, opt, sm_st, pp_st)
     for i in range(n):
         k = idx[i]
         th[k], lam[k], mu[k], viol[k], conv[k], stal[k] = r_th[i], r_lam[i], r_mu[i], r_v[i], r_cv[i], r_st[i]
         capped[k] += r_cp[i]
+
+
+@njit(cache=True, error_model="numpy")
+def _risk_near(x0, reach, w, r2, P):
+    """``gauss_seidel.risk_near`` for one row: risk on (``P != 0``) and the obstacle's circle within ``reach``."""
+    on = False
+    for j in range(P.shape[0]):
+        for u in range(2):
+            for v in range(2):
+                if P[j, u, v] != 0.0:
+                    on = True
+    if not on:
+        return False
+    m = np.inf
+    for j in range(w.shape[0]):
+        m = min(m, math.sqrt((x0[0] - w[j, 0]) ** 2 + (x0[1] - w[j, 1]) ** 2))
+    return m - math.sqrt(r2) < reach
 
 
 @njit(cache=True, error_model="numpy")

@@ -44,6 +44,9 @@ class RHCSettings:
     """Gauss-Seidel iteration cap."""
     n_starts: int = 5
     """Constant-heading starts per single optimisation (in addition to the warm start)."""
+    risk_starts: int = 8
+    """Scattered starts added to the pursuer's first-sweep fans where his risk is on near the obstacle
+    (``GSOptions.risk_starts``)."""
     relevance: str | None = None
     """Relevance function of the pursuer's risk; default: the scenario's."""
     risk_time: str = "absolute"
@@ -81,6 +84,8 @@ class RHCSettings:
             raise ConfigError(f"{prefix}.max_sweeps: must be >= 1, got {self.max_sweeps}")
         if self.n_starts < 1:
             raise ConfigError(f"{prefix}.n_starts: must be >= 1, got {self.n_starts}")
+        if self.risk_starts < 0:
+            raise ConfigError(f"{prefix}.risk_starts: must be >= 0, got {self.risk_starts}")
         if self.max_iter < 1:
             raise ConfigError(f"{prefix}.max_iter: must be >= 1, got {self.max_iter}")
         if self.margin < 0:
@@ -141,6 +146,7 @@ class _RHCBase(Strategy):
         self.settings = settings
         self.opts = GSOptions(
             N=settings.N, tol=settings.tol, max_sweeps=settings.max_sweeps, n_starts=settings.n_starts,
+            risk_starts=settings.risk_starts,
             margin=settings.margin, safe_segments=settings.safe_segments,
             relevance=settings.relevance or scenario.relevance, risk_time=settings.risk_time, tie_tol=settings.tie_tol,
             objective=settings.objective,
