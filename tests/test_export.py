@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -27,12 +28,19 @@ from learngame.policies.packing import LAYOUT_VERSION, info_columns, pack_info
 from learngame.resources import resolve_checkpoint
 from learngame.simulate import simulate, summarize
 from learngame.strategies.registry import make_strategy
-from tests.test_fastpath import CHECKPOINTS, FP32_TOL, _held_out, _reference64
+from tests.test_fastpath import CHECKPOINTS, _held_out, _reference64
 
 ROOT = Path(__file__).resolve().parents[1]
 PURSUER = str(ROOT / "checkpoints" / "pursuer_risk_finetuned.pt")
 EVADER = str(ROOT / "checkpoints" / "evader_ed_dagger.pt")
 INFO = {"pursuer": pursuer_info, "evader": evader_info}
+ORT_TOL = 5e-5
+"""Bound on |ONNX Runtime - act| for the 256^3 networks: the features agree to float64 rounding (tested
+apart), the rest is MLAS's float32 GEMM summing in another order than torch's, amplified where the network's
+raw 2-D output is short (up to ~2e-5 seen on the shipped pursuers; ``torch.onnx.export``'s graph gave the
+same numbers bit for bit)."""
+FEATURE_TOL = 1e-9
+"""Bound on |ONNX graph features - policy_inputs| (float64, a few ulps of features of size ~10-100)."""
 
 
 def _unit(pol, info, action):
@@ -42,7 +50,7 @@ def _unit(pol, info, action):
 @pytest.fixture(scope="module")
 def onnx_pursuer(tmp_path_factory):
     pytest.importorskip("onnxruntime")
-    pytest.importorskip("onnxscript")
+    pytest.importorskip("onnx")
     return export_policy(PURSUER, "onnx", tmp_path_factory.mktemp("onnx") / "pursuer.onnx")
 
 
@@ -60,10 +68,10 @@ def test_onnx_program_equals_act_through_onnx_runtime(onnx_pursuer):
     # ONNX Runtime's float32 GEMM sums in another order than torch's: as close to the float64 network as act
     ref = _reference64(pol, info)
     assert (got - ref).abs().max() <= (want - ref).abs().max() + 1e-6
-    assert (got - want).abs().max() <= FP32_TOL
+    assert (got - want).abs().max() <= ORT_TOL
     # any batch size, including 1
     one = prog.decide(pack_info("pursuer", info[:1]))
-    assert (one - want[:1]).abs().max() <= FP32_TOL
+    assert (one - want[:1]).abs().max() <= ORT_TOL
     # metadata: provenance, hashes, layout
     model = onnx.load(str(onnx_pursuer))
     props = {p.key: p.value for p in model.metadata_props}
@@ -73,6 +81,68 @@ def test_onnx_program_equals_act_through_onnx_runtime(onnx_pursuer):
     assert meta["input"]["columns"] == list(info_columns("pursuer")) and meta["input"]["layout_version"] == LAYOUT_VERSION
     assert [i.name for i in model.graph.input] == ["info"] and [o.name for o in model.graph.output] == ["heading"]
     assert model.graph.input[0].type.tensor_type.elem_type == onnx.TensorProto.DOUBLE
+
+
+def _ort(model, threads: int = 1):
+    ort = pytest.importorskip("onnxruntime")
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = threads
+    return ort.InferenceSession(model.SerializeToString(), so, providers=["CPUExecutionProvider"])
+
+
+@pytest.mark.parametrize("path", CHECKPOINTS, ids=[Path(p).stem for p in CHECKPOINTS])
+def test_lean_onnx_graph_equals_act_for_every_shipped_checkpoint(path):
+    """The hand-built graph (learngame.policies.onnx_graph): its features are the library's to float64
+    rounding, its headings ``act``'s to float32 GEMM rounding, at batch 256 and at batch 1."""
+    pytest.importorskip("onnx")
+    from learngame.policies.onnx_graph import features_model, policy_model
+
+    pol = load_policy(path)
+    state, params = _held_out(256, seed=777)
+    info = INFO[pol.player](state, params)
+    x = pack_info(pol.player, info).numpy()
+    f = torch.from_numpy(_ort(features_model(pol.net, pol.player)).run(None, {"info": x})[0])
+    assert (f - pol.features(info)).abs().max() <= FEATURE_TOL
+    sess = _ort(policy_model(pol.net, pol.player))
+    want = _unit(pol, info, pol.act(info)["action"])
+    assert (torch.from_numpy(sess.run(None, {"info": x})[0]) - want).abs().max() <= ORT_TOL
+    one = torch.from_numpy(np.concatenate([sess.run(None, {"info": x[i: i + 1]})[0] for i in range(0, 256, 17)]))
+    assert (one - want[::17]).abs().max() <= ORT_TOL
+
+
+@pytest.mark.parametrize("player", ["pursuer", "evader"])
+@pytest.mark.parametrize("features,memory,activation", [
+    ("world", False, "tanh"), ("world", True, "relu"), ("los", True, "elu"), ("los", False, "gelu"),
+    ("world", False, "softplus"), ("los", False, "silu"),
+])
+def test_lean_onnx_graph_covers_every_architecture_option(player, features, memory, activation):
+    """Every feature kind, memory, activation of PolicyConfig: the graph against the torch module (random
+    weights and normalisation), memory rows with and without a previous command, polar and Cartesian pursuers."""
+    pytest.importorskip("onnx")
+    from learngame.policies.fast import FusedPolicy
+    from learngame.policies.features import policy_input_dim
+    from learngame.policies.mlp import HeadingPolicy, PolicyConfig
+    from learngame.policies.onnx_graph import features_model, policy_model
+
+    torch.manual_seed(5)
+    net = HeadingPolicy(policy_input_dim(player, features, memory), PolicyConfig((16, 16), activation, features, memory))
+    net.set_normalization(torch.randn(net.in_dim), 0.5 + torch.rand(net.in_dim))
+    state, params = _held_out(64, seed=91)
+    info = INFO[player](state, params)
+    info["rho_bar"][::5] = 0.0  # a resting nominal obstacle: the polar heading psi falls back to 0
+    prev = None
+    if memory:
+        prev = torch.randn(64, 2, dtype=torch.float64)
+        prev[::3] = torch.nan
+    x = pack_info(player, info, prev)
+    fm = _ort(features_model(net.eval(), player)).run(None, {"info": x.numpy()})[0]
+    from learngame.policies.features import policy_inputs
+
+    assert (torch.from_numpy(fm) - policy_inputs(player, info, features, prev)).abs().max() <= FEATURE_TOL
+    got = torch.from_numpy(_ort(policy_model(net, player)).run(None, {"info": x.numpy()})[0])
+    with torch.no_grad():
+        want = FusedPolicy(net, player)(x)
+    assert (got - want).abs().max() <= 1e-5  # float32 rounding of 16-wide layers
 
 
 @pytest.mark.parametrize("fmt", ["torchscript", "exported"])

@@ -1,11 +1,13 @@
 """Self-contained exported policies: ONNX, TorchScript and ``torch.export`` programs of the fast path.
 
-``export_policy(checkpoint, fmt, out)`` traces :class:`~learngame.policies.fast.FusedPolicy` (features from
-the packed information set, the network, the world-frame unit heading; no Python of this package needed to
-run it) into
+``export_policy(checkpoint, fmt, out)`` writes the function of :class:`~learngame.policies.fast.FusedPolicy`
+(features from the packed information set, the network, the world-frame unit heading; no Python of this
+package needed to run it) as
 
-- ``onnx``: an ONNX model (``torch.onnx.export``, dynamo exporter) for ONNX Runtime and every ONNX consumer;
-- ``torchscript``: a ``torch.jit`` archive (``torch.jit.load`` in Python or ``torch::jit::load`` in C++);
+- ``onnx``: an ONNX model for ONNX Runtime and every ONNX consumer, built node by node by
+  :mod:`learngame.policies.onnx_graph` (a few dozen vectorised nodes: ONNX Runtime's batch-1 cost is per node,
+  and ``torch.onnx.export`` of the module gives ~140-190 of them);
+- ``torchscript``: a ``torch.jit`` trace of the module, archived (``torch.jit.load`` in Python or ``torch::jit::load`` in C++);
 - ``exported``: a ``torch.export`` program archive (``.pt2``; ``torch.export.load``, AOTInductor).
 
 Input ``info``: float64 ``[B, D]`` in the layout of :mod:`learngame.policies.packing` (any ``B``); output
@@ -103,16 +105,17 @@ def export_policy(checkpoint: str | Path, fmt: str, out: str | Path) -> Path:
         raise ExportError(f"--format: unknown {fmt!r}; choose from {', '.join(FORMATS)}")
     pol = load_policy(checkpoint)
     meta = export_metadata(checkpoint, pol.header, fmt)
+    out = Path(out)
+    if fmt == "onnx":
+        write_bytes_atomic(out, _onnx_bytes(pol, meta))
+        return out
     module = FusedPolicy(pol.net.cpu().eval(), pol.player).eval()
     x = _example(pol.player, pol.net.cfg.memory)
     text = json.dumps(meta, sort_keys=True)
-    out = Path(out)
     with torch.no_grad(), warnings.catch_warnings():
         # torch.as_tensor of tensors in the game functions: identity, not a frozen constant (tested)
         warnings.filterwarnings("ignore", message=".*torch.as_tensor results are registered as constants.*")
-        if fmt == "onnx":
-            data = _onnx_bytes(module, x, meta)
-        elif fmt == "torchscript":
+        if fmt == "torchscript":
             import io
 
             traced = torch.jit.trace(module, x, check_trace=False)
@@ -131,32 +134,25 @@ def export_policy(checkpoint: str | Path, fmt: str, out: str | Path) -> Path:
     return out
 
 
-def _onnx_bytes(module: FusedPolicy, x: Tensor, meta: dict[str, Any]) -> bytes:
+def _onnx_bytes(pol, meta: dict[str, Any]) -> bytes:
+    """The lean ONNX graph of :mod:`learngame.policies.onnx_graph` (a few dozen nodes, where
+    ``torch.onnx.export`` of the fused module gives ~140-190) with the metadata."""
     try:
         import onnx
     except ImportError as e:
-        raise ExportError(f"--format onnx needs the onnx and onnxscript packages (pip install 'learngame[deploy]'): {e}") from None
-    import contextlib
-    import io
-    import logging
+        raise ExportError(f"--format onnx needs the onnx package (pip install 'learngame[deploy]'): {e}") from None
+    from learngame.policies.onnx_graph import policy_model
 
-    batch = torch.export.Dim("batch", min=1)
-    quiet = io.StringIO()
-    logging.getLogger("torch.onnx").setLevel(logging.WARNING)
-    with contextlib.redirect_stdout(quiet):  # the exporter prints its progress
-        prog = torch.onnx.export(module, (x,), dynamo=True, input_names=[INPUT_NAME], output_names=[OUTPUT_NAME],
-                                 dynamic_shapes={"x": {0: batch}}, optimize=True, verbose=False)
-    model = prog.model_proto
+    doc = (f"learngame {meta['player']} policy: {INPUT_NAME} float64 [B, {meta['input']['shape'][1]}]"
+           f" (learngame.policies.packing layout v{LAYOUT_VERSION}) -> {OUTPUT_NAME} float64 [B, 2]"
+           " world-frame unit heading")
+    model = policy_model(pol.net.cpu().eval(), pol.player, doc=doc)
     model.producer_name = "learngame"
-    model.doc_string = (f"learngame {meta['player']} policy: {INPUT_NAME} float64 [B, {meta['input']['shape'][1]}]"
-                        f" (learngame.policies.packing layout v{LAYOUT_VERSION}) -> {OUTPUT_NAME} float64 [B, 2]"
-                        " world-frame unit heading")
-    del model.metadata_props[:]
     for k, v in ((META_KEY, json.dumps(meta, sort_keys=True)), ("checkpoint_sha256", meta["checkpoint"]["sha256"]),
                  ("player", meta["player"]), ("layout_version", str(LAYOUT_VERSION))):
         entry = model.metadata_props.add()
         entry.key, entry.value = k, v
-    onnx.checker.check_model(model)
+    onnx.checker.check_model(model, full_check=True)
     return model.SerializeToString()
 
 
@@ -243,6 +239,7 @@ def _ort_session(path: Path, threads: int | None):
     n = threads if threads is not None else max(1, torch.get_num_threads())
     so.intra_op_num_threads = n
     so.inter_op_num_threads = 1
+    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL  # a chain of small nodes: nothing to run in parallel
     so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     try:
         return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
