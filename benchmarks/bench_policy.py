@@ -90,6 +90,19 @@ def _ci(samples: tuple[list[float], ...], stat, seed: int) -> list[float]:
     return [float(res.confidence_interval.low), float(res.confidence_interval.high)]
 
 
+def _quantile_ci(x, q: float) -> list[float]:
+    """Distribution-free 95% interval of the ``q``-quantile of i.i.d. samples ``x``: the order statistics at
+    the binomial(n, q) 2.5% and 97.5% ranks (instant, where a bootstrap of a quantile of ~1e5 calls is not)."""
+    from scipy.stats import binom
+
+    a = np.sort(np.asarray(x))
+    n = len(a)
+    if n < 2:
+        return [float("nan"), float("nan")]
+    lo, hi = int(binom.ppf(0.025, n, q)), int(binom.ppf(0.975, n, q))
+    return [float(a[max(lo - 1, 0)]), float(a[min(hi, n - 1)])]
+
+
 def _expert_infos(player: str, B: int, calls: int, seed: int, device: str):
     """Information sets along ``calls`` closed-loop steps (opponent: the cheap baseline) and the timings."""
     params = sample_params(DistributionConfig(), ScenarioConfig(), B, torch.Generator().manual_seed(seed)).to(device)
@@ -152,25 +165,33 @@ def _programs(ckpt: str | None, tmp: Path) -> dict[str, object]:
     return progs
 
 
-def _ort_bare_mlp(net, feats: torch.Tensor, tmp: Path):
-    """ONNX Runtime on the bare MLP (ready float32 features, no feature graph): the floor of any ONNX program."""
+def _ort_floors(net, feats: torch.Tensor, player: str, x: torch.Tensor) -> dict[str, object]:
+    """ONNX Runtime sessions that bound the exported program from below, with the export's session options:
+    the bare MLP on ready float32 features (``learngame.policies.onnx_graph.mlp_model``), the feature nodes
+    alone (``features_model``) and an empty graph (one Identity: the per-call cost of a session run)."""
     try:
-        import contextlib
-        import io
-
         import onnxruntime as ort
+        from onnx import TensorProto, helper
     except ImportError:
-        return None
-    batch = torch.export.Dim("batch", min=1)
-    with contextlib.redirect_stdout(io.StringIO()):
-        prog = torch.onnx.export(net.mlp, (feats.repeat(3, 1),), dynamo=True, input_names=["f"], output_names=["y"],
-                                 dynamic_shapes={"input": {0: batch}})
-    prog.save(str(tmp / "mlp.onnx"))
-    so = ort.SessionOptions()
-    so.intra_op_num_threads, so.inter_op_num_threads = 1, 1
-    sess = ort.InferenceSession(str(tmp / "mlp.onnx"), so, providers=["CPUExecutionProvider"])
-    f = feats.numpy()
-    return lambda: sess.run(["y"], {"f": f})
+        return {}
+    from learngame.policies.export import _ort_session_options
+    from learngame.policies.onnx_graph import OPSET, features_model, mlp_model
+
+    empty = helper.make_model(helper.make_graph(
+        [helper.make_node("Identity", ["info"], ["y"])], "empty",
+        [helper.make_tensor_value_info("info", TensorProto.DOUBLE, ["B", x.shape[1]])],
+        [helper.make_tensor_value_info("y", TensorProto.DOUBLE, ["B", x.shape[1]])]),
+        opset_imports=[helper.make_opsetid("", OPSET)])
+    empty.ir_version = min(empty.ir_version, 10)
+    out = {}
+    for label, model, name, arr in (
+        ("bare MLP on ONNX Runtime (ready features)", mlp_model(net), "f", feats.numpy()),
+        ("ONNX Runtime, feature nodes only", features_model(net, player), "info", x.numpy()),
+        ("ONNX Runtime, empty graph (call overhead)", empty, "info", x.numpy()),
+    ):
+        sess = ort.InferenceSession(model.SerializeToString(), _ort_session_options(ort, 1), providers=["CPUExecutionProvider"])
+        out[label] = (lambda s=sess, n=name, a=arr: s.run(None, {n: a}))
+    return out
 
 
 def _stats(times: list[float]) -> dict[str, float]:
@@ -266,14 +287,15 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['ratio']:.3g}x [{rlo:.3g}, {rhi:.3g}] | {r['fast_decisions_per_s']:.3g} | "
               f"{r['fast_ratio']:.3g}x [{flo:.3g}, {fhi:.3g}] |")
     if lat_rows:
-        print("\n| player | path | us per decision, mean [95% CI] | median | expert / path |")
-        print("|---|---|---:|---:|---:|")
+        print("\n| player | path | us per decision, median [95% CI] | p95 [95% CI] | mean [95% CI] | expert / path |")
+        print("|---|---|---:|---:|---:|---:|")
         for r in lat_rows:
             for k, v in r["paths"].items():
-                lo, hi = v["mean_us_ci95"]
                 ratio = v.get("expert_ratio")
                 rtxt = f"{ratio:.3g}x [{v['expert_ratio_ci95'][0]:.3g}, {v['expert_ratio_ci95'][1]:.3g}]" if ratio else "-"
-                print(f"| {r['player']} | {k} | {v['mean_us']:.1f} [{lo:.1f}, {hi:.1f}] | {v['median_us']:.1f} | {rtxt} |")
+                (ml, mh), (pl, ph), (al, ah) = v["median_us_ci95"], v["p95_us_ci95"], v["mean_us_ci95"]
+                print(f"| {r['player']} | {k} | {v['median_us']:.1f} [{ml:.1f}, {mh:.1f}] | {v['p95_us']:.1f} [{pl:.1f}, {ph:.1f}] "
+                      f"| {v['mean_us']:.1f} [{al:.1f}, {ah:.1f}] | {rtxt} |")
     if thr_rows:
         print("\n| player | batch | fast path dec/s | bare MLP dec/s | fast / MLP [95% CI] |")
         print("|---|---:|---:|---:|---:|")
@@ -297,18 +319,21 @@ def _latency(player, label, policy, fast, info, x, warm, programs, args, device)
         "bare MLP (nn.Sequential, ready features)": lambda: policy.net.mlp(feats),
     }
     for name, prog in programs.items():
-        fns[f"{name} (exported file)"] = (lambda p=prog: p.decide(x))
+        fns[f"{name} (exported file, ExportedPolicy.decide)"] = (lambda p=prog: p.decide(x))
     if "onnxruntime" in programs:
-        bare = _ort_bare_mlp(policy.net, feats, Path(programs["onnxruntime"].path).parent)
-        if bare is not None:
-            fns["bare MLP on ONNX Runtime (ready features)"] = bare
+        sess = programs["onnxruntime"].session
+        fns["onnxruntime (exported file, session.run on numpy)"] = lambda: sess.run(None, {"info": xn})
+        fns.update(_ort_floors(policy.net, ((feats - policy.net.obs_mean) / policy.net.obs_std), player, x))
     with torch.inference_mode():
         times = _interleaved(fns, args.rounds, args.min_time * len(fns), device)
     paths = {}
     for k, t in times.items():
         v = _stats(t)
         v["mean_us_ci95"] = [c * 1e6 for c in _ci((t,), np.mean, args.seed)]
-        if "bare MLP" not in k:
+        v["median_us_ci95"] = [c * 1e6 for c in _quantile_ci(t, 0.5)]
+        v["p95_us"] = float(np.percentile(t, 95) * 1e6)
+        v["p95_us_ci95"] = [c * 1e6 for c in _quantile_ci(t, 0.95)]
+        if "bare MLP" not in k and "ONNX Runtime," not in k:
             v["expert_ratio"] = float(np.mean(warm) / np.mean(t))
             v["expert_ratio_ci95"] = _ci((warm, t), lambda a, b: np.mean(a) / np.mean(b), args.seed)
         paths[k] = v

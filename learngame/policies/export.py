@@ -207,8 +207,10 @@ def _check_meta(path: Path, meta: Any, fmt: str) -> dict[str, Any]:
 class ExportedPolicy(PackedStrategy):
     """An exported program as a Strategy: :meth:`decide` runs it (ONNX Runtime, TorchScript, ``torch.export``)."""
 
-    def __init__(self, path: Path, fmt: str, meta: dict[str, Any], run, device: torch.device) -> None:
+    def __init__(self, path: Path, fmt: str, meta: dict[str, Any], run, device: torch.device, session=None) -> None:
         self.path, self.format, self.meta = path, fmt, meta
+        self.session = session
+        """The ``onnxruntime.InferenceSession`` of an ONNX file (None for the torch programs)."""
         self.player = meta["player"]  # type: ignore[misc]
         self.header = dict(meta.get("header") or {})
         self.memory = bool(self.header.get("architecture", {}).get("memory", False))
@@ -230,17 +232,24 @@ class ExportedPolicy(PackedStrategy):
         return f"ExportedPolicy({self.format}, player={self.player!r}, file={self.path.name!r})"
 
 
+def _ort_session_options(ort, threads: int | None):
+    """ONNX Runtime options for a small-batch controller: ``threads`` intra-op threads (default torch's count),
+    sequential execution (the graph is one chain of small nodes), every graph optimisation (fusions such as
+    x * sigmoid(x) -> one node)."""
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = threads if threads is not None else max(1, torch.get_num_threads())
+    so.inter_op_num_threads = 1
+    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    return so
+
+
 def _ort_session(path: Path, threads: int | None):
     try:
         import onnxruntime as ort
     except ImportError as e:
         raise ExportError(f"{path}: running an ONNX policy needs onnxruntime (pip install 'learngame[deploy]'): {e}") from None
-    so = ort.SessionOptions()
-    n = threads if threads is not None else max(1, torch.get_num_threads())
-    so.intra_op_num_threads = n
-    so.inter_op_num_threads = 1
-    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL  # a chain of small nodes: nothing to run in parallel
-    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    so = _ort_session_options(ort, threads)
     try:
         return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
     except Exception as e:  # noqa: BLE001 - onnxruntime raises its own exception types
@@ -256,6 +265,7 @@ def load_exported(path: str | Path, device: str | torch.device = "cpu", player: 
     if fmt is None:
         raise ExportError(f"{path}: not an exported policy (ONNX, TorchScript or torch.export archive)")
     device = torch.device(device)
+    sess = None
     if fmt == "onnx":
         sess = _ort_session(path, threads)
         raw = sess.get_modelmeta().custom_metadata_map.get(META_KEY)
@@ -263,7 +273,7 @@ def load_exported(path: str | Path, device: str | torch.device = "cpu", player: 
 
         def run(x: Tensor) -> Tensor:
             out = sess.run([OUTPUT_NAME], {INPUT_NAME: x.detach().cpu().numpy()})[0]
-            return torch.from_numpy(out).to(x.device)
+            return torch.from_numpy(out) if x.device.type == "cpu" else torch.from_numpy(out).to(x.device)
     elif fmt == "torchscript":
         extra = {EXTRA_FILE: ""}
         try:
@@ -290,7 +300,7 @@ def load_exported(path: str | Path, device: str | torch.device = "cpu", player: 
                 return prog(x.to(device)).to(x.device)
     if player is not None and player != meta["player"]:
         raise ExportError(f"{path}: wrong player: holds a {meta['player']} policy, a {player} one was requested")
-    return ExportedPolicy(path, fmt, meta, run, device)
+    return ExportedPolicy(path, fmt, meta, run, device, sess)
 
 
 def read_metadata(path: str | Path) -> dict[str, Any]:
