@@ -77,13 +77,11 @@ class _Graph:
 
 def _vectors(g: _Graph, xi: str, n: int, base: list[dict[int, float]], times: list[dict[int, float]],
              t_col: int, r_col: int, with_units: bool) -> dict[str, str]:
-    """Stacked 2-vectors ``v_k = base_k + times_k * t`` (``[B, K, 2]``), their norms ``[B, K, 1]``, clearances
-    ``norm - r_o`` and (``with_units``) unit vectors ``v / max(|v|, 1e-12)``."""
+    """Stacked 2-vectors ``v_k = base_k + times_k * t`` (``[B, K, 2]``, one ``MatMul`` of ``[xi, xi t]``), their
+    norms ``[B, K, 1]``, clearances ``norm - r_o`` and (``with_units``) unit vectors ``v / max(|v|, 1e-12)``."""
     k2 = len(base)
-    lin = g.linear(xi, n, base)
-    if any(times):
-        tv = g.linear(xi, n, times)
-        lin = g.op("Add", lin, g.op("Mul", tv, g.pick(xi, [t_col])))
+    both = g.op("Concat", xi, g.op("Mul", xi, g.pick(xi, [t_col])), axis=1)
+    lin = g.linear(both, 2 * n, [{**b, **{n + i: c for i, c in tm.items()}} for b, tm in zip(base, times)])
     v = g.op("Reshape", lin, g.ints([-1, k2 // 2, 2]))
     sq = g.op("ReduceSumSquare", v, g.ints([2]), keepdims=1)
     nrm = g.op("Sqrt", sq)
@@ -126,41 +124,42 @@ def _pursuer(g: _Graph, xi: str, los: bool) -> tuple[str, dict[str, int], str | 
     times = [{c[rb[0]]: 1.0}, {c[rb[1]]: 1.0}, {}, {}, {}, {}]
     vec = _vectors(g, xi, n, base, times, c["t"], c["r_o"], with_units=False)
     v, sq, nrm, r = vec["v"], vec["sq"], vec["nrm"], vec["r"]
-    # unit vectors: los_e = dx_e / max(dist_e, 1e-12); (cos psi, sin psi) = rho_bar / |rho_bar| for a polar
-    # pursuer with a moving obstacle, else (1, 0): in that frame dx_w_nom keeps its world components (Cartesian S_g)
+    # unit vectors: los_e = dx_e / max(dist_e, 1e-12); (cos psi, sin psi) = rho_bar / |rho_bar| (NaN at rest)
     pol3 = g.op("Cast", g.op("Gather", xi, g.ints([[c["polar"]]]), axis=1), to=9)  # bool [B, 1, 1]
     u = g.op("Div", v, g.op("Max", nrm, g.const([[1e-12], [1e-12], [0.0]])))
-    keep = g.op("And", g.op("Greater", nrm, g.const([[-1.0], [-1.0], [0.0]])),
-                g.op("Or", pol3, g.const([[True], [True], [False]], np.bool_)))
-    u = g.op("Where", keep, u, g.const([[0.0, 0.0], [0.0, 0.0], [1.0, 0.0]]))
-    vv = _with_perp(g, v)
     e = g.op("Gather", u, g.ints([1]), axis=1)  # [B, 1, 2]
+    speed = g.op("Gather", nrm, g.ints([2]), axis=1)  # [B, 1, 1]
+    cs = g.op("Where", g.op("Greater", speed, g.const(0.0)), g.op("Gather", u, g.ints([2]), axis=1), g.const([1.0, 0.0]))
+    # S_g = 2 t d (Cartesian) or 2 t [d . cs, |rho_bar| (cs x d)] (polar), d = x_p - x_w_nom = -dx_w_nom: the
+    # components of -2 t dx_w_nom in the frame of cs (polar) or of the output (Cartesian: los_e, or the world
+    # axes), the second times |rho_bar| (polar). So S_gamma comes out in the output frame, as the polar one,
+    # being rotation invariant, must.
+    frame_s = g.op("Where", pol3, cs, e if los else g.const([1.0, 0.0]))
+    vv = _with_perp(g, v)
     rot_e = _rotate(g, vv, e)  # [B, 6]: (dx_w_nom, dx_e, rho_bar) . e, then their perps . e
-    rot_c = _rotate(g, vv, g.op("Gather", u, g.ints([2]), axis=1))
+    d_rot = g.op("Gather", _rotate(g, vv, frame_s), g.ints([[0, 3]]), axis=1)  # [B, 1, 2]
     # g_nom = r_o^2 - |x_p - x_w_nom|^2, gamma = s (1 - s) with s = sigmoid(min(g, 0)) (logistic relevance)
     gn = g.op("Sub", g.op("Mul", r, r), sq)
     s = g.op("Sigmoid", g.op("Min", gn, g.const(0.0)))
     gam = g.op("Mul", s, g.op("Sub", g.const(1.0), s))
-    # S_g = 2 t (x_p - x_w_nom) (Cartesian) or 2 t [d . cs, |rho_bar| (cs x d)] (polar), d = x_p - x_w_nom
-    #     = -2 t [dx_w_nom in the (cs or identity) frame] * [1, |rho_bar| or 1]
-    spd = g.op("Where", pol3, g.op("Gather", nrm, g.ints([2]), axis=1), g.const(1.0))
-    fac = g.op("Add", g.op("Mul", spd, g.const([0.0, 1.0])), g.const([1.0, 0.0]))  # [B, 1, 2]
-    d_rot = g.op("Gather", rot_c, g.ints([[0, 3]]), axis=1)  # [B, 1, 2]
+    fac = g.op("Add", g.op("Mul", g.op("Where", pol3, speed, g.const(1.0)), g.const([0.0, 1.0])), g.const([1.0, 0.0]))
     coef = g.op("Mul", g.op("Mul", g.op("Gather", xi, g.ints([[c["t"]]]), axis=1), g.const(-2.0)),
                 g.op("Gather", gam, g.ints([0]), axis=1))  # -2 t gamma [B, 1, 1]
-    S = g.op("Mul", g.op("Mul", d_rot, fac), coef)  # S_gamma [B, 1, 2]
-    Q = g.op("Reshape", g.pick(xi, [c["Q_11"], c["Q_12"], c["Q_21"], c["Q_22"]]), g.ints([-1, 2, 2]))
-    rate = g.op("ReduceSum", g.op("Mul", g.op("MatMul", S, Q), S), g.ints([2]), keepdims=1)  # [B, 1, 1]
-    if los:  # Cartesian S_gamma and Q rotate into the frame; the polar ones are rotation invariant
+    S = g.op("Mul", g.op("Mul", d_rot, fac), coef)  # S_gamma [B, 1, 2], output frame
+    q4 = g.pick(xi, [c["Q_11"], c["Q_12"], c["Q_21"], c["Q_22"]])
+    Q = g.op("Reshape", q4, g.ints([-1, 2, 2]))
+    back = None
+    if los:  # the Cartesian Q rotates into the frame (R^T Q R); the polar one is rotation invariant
         R = _frame_matrix(g, e)
-        S = g.op("Where", pol3, S, g.op("MatMul", S, R))
-        Q = g.op("Where", pol3, Q, g.op("MatMul", g.op("MatMul", g.op("Transpose", R, perm=[0, 2, 1]), Q), R))
-    mask = g.op("Cast", g.op("Greater", g.pick(xi, [c["Q_11"], c["Q_22"]]), g.const(0.0)), to=11)
+        back = g.op("Transpose", R, perm=[0, 2, 1])  # R^T: h @ R^T is from_frame
+        Q = g.op("Where", pol3, Q, g.op("MatMul", g.op("MatMul", back, Q), R))
+    rate = g.op("ReduceSum", g.op("Mul", g.op("MatMul", S, Q), S), g.ints([2]), keepdims=1)  # frame invariant
+    mask = g.op("Cast", g.op("Greater", q4, g.const(0.0)), to=11)  # [B, 4]: diag at 0 and 3
     tail = g.op("Concat", S, g.op("Reshape", Q, g.ints([-1, 1, 4])), rate, g.op("Cast", pol3, to=11), axis=2)
     pool = g.op("Concat", g.op("Reshape", g.op("Concat", v, nrm, vec["clr"], gn, u, axis=2), g.ints([-1, 21])),
                 rot_e, g.op("Reshape", tail, g.ints([-1, 8])), mask, xi, axis=1)
     # pool: row i (0 dx_w_nom, 1 dx_e, 2 rho_bar) at 7 i: v (0, 1), |v| (2), |v| - r_o (3), r_o^2 - |v|^2 (4),
-    # unit (5, 6); 21 + i: v_i . e, 24 + i: perp . e; 27: tail (S, Q row major, rate, polar); 35: mask; 37: xi
+    # unit (5, 6); 21 + i: v_i . e, 24 + i: perp . e; 27: tail (S, Q row major, rate, polar); 35: mask (4); 39: xi
     row = {"dx_w_nom": 0, "dx_e": 1, "rho_bar": 2}
     idx = {"dist_e": 7 + 2, "clear_w_nom": 3, "g_nom": 4, "los_e_1": 7 + 5, "los_e_2": 7 + 6}
     for k, i in row.items():
@@ -171,10 +170,10 @@ def _pursuer(g: _Graph, xi: str, los: bool) -> tuple[str, dict[str, int], str | 
         idx[f"S_gamma_{j + 1}"] = idx[f"S_gamma_los_{j + 1}"] = 27 + j
     for k, o in (("11", 2), ("12", 3), ("22", 5)):
         idx[f"Q_{k}"] = idx[f"Q_los_{k}"] = 27 + o
-    idx.update({"risk_rate": 33, "polar": 34, "mask_1": 35, "mask_2": 36})
+    idx.update({"risk_rate": 33, "polar": 34, "mask_1": 35, "mask_2": 38})
     for k in ("t", "r_o", "eps", "u_c", "v_c", "dt"):
-        idx[k] = 37 + c[k]
-    return pool, idx, e if los else None
+        idx[k] = 39 + c[k]
+    return pool, idx, (e, back) if los else None
 
 
 def _evader(g: _Graph, xi: str, los: bool) -> tuple[str, dict[str, int], str | None]:
@@ -214,7 +213,7 @@ def _evader(g: _Graph, xi: str, los: bool) -> tuple[str, dict[str, int], str | N
             idx[clear[k]] = 6 * i + 3
     for k in ("t", "r_o", "eps", "u_c", "v_c", "dt"):
         idx[k] = at + c[k]
-    return pool, idx, e
+    return pool, idx, (e, None) if e is not None else None
 
 
 def _activation(g: _Graph, h: str, name: str) -> str:
@@ -238,20 +237,21 @@ def _activation(g: _Graph, h: str, name: str) -> str:
 
 def _features(g: _Graph, net: HeadingPolicy, player: str, x: str) -> tuple[str, str | None]:
     """The network input ``[B, F]`` (float64: :func:`~learngame.policies.features.policy_inputs`) of the packed
-    ``x`` and the frame ``e [B, 1, 2]`` of a ``los`` policy (else None)."""
+    ``x`` and, for a ``los`` policy, its frame: ``(e [B, 1, 2], R^T [B, 2, 2] or None)`` (else None)."""
     net.check_player(player)
     cfg = net.cfg
     n_info = info_dim(player)
     xi = g.op("Slice", x, g.ints([0]), g.ints([n_info]), g.ints([1])) if cfg.memory else x
     pool, idx, frame = (_pursuer if player == "pursuer" else _evader)(g, xi, cfg.features == "los")
+    e = frame[0] if frame is not None else None
     f = g.pick(pool, [idx[k] for k in feature_names(player, cfg.features)])
     if cfg.memory:  # learngame.policies.features.memory_features of the previous command (NaN: none)
         prev = g.op("Slice", x, g.ints([n_info]), g.ints([n_info + 2]), g.ints([1]))
         none = g.op("Cast", g.op("ReduceMax", g.op("Cast", g.op("IsNaN", prev), to=11), g.ints([1]), keepdims=1), to=9)
         h = g.op("Where", none, g.const(0.0), prev)
         h = g.op("Div", h, g.op("Max", g.op("ReduceL2", h, g.ints([1]), keepdims=1), g.const(1e-12)))
-        if frame is not None:
-            h = _rotate(g, _with_perp(g, g.op("Unsqueeze", h, g.ints([1]))), frame)
+        if e is not None:
+            h = _rotate(g, _with_perp(g, g.op("Unsqueeze", h, g.ints([1]))), e)
         f = g.op("Concat", f, h, g.op("Cast", none, to=11), axis=1)
     return f, frame
 
@@ -290,8 +290,10 @@ def policy_model(net: HeadingPolicy, player: str, doc: str = ""):
     h = _mlp(g, h, net)
     h = g.op("Div", h, g.op("Max", g.op("ReduceL2", h, g.ints([1]), keepdims=1), g.const(1e-12, mean.dtype)))
     h = g.op("Cast", h, to=TensorProto.DOUBLE)
-    if frame is not None:  # from_frame: h_1 e + h_2 perp(e), perp(e) = (-e_2, e_1)
-        axes = g.op("Concat", frame, g.op("MatMul", frame, g.const(-J_PERP)), axis=1)  # [B, 2, 2]: e, perp(e)
+    if frame is not None and frame[1] is not None:  # from_frame: h @ R^T
+        h = g.op("Reshape", g.op("MatMul", g.op("Unsqueeze", h, g.ints([1])), frame[1]), g.ints([-1, 2]))
+    elif frame is not None:  # from_frame: h_1 e + h_2 perp(e), perp(e) = (-e_2, e_1)
+        axes = g.op("Concat", frame[0], g.op("MatMul", frame[0], g.const(-J_PERP)), axis=1)  # [B, 2, 2]: e, perp(e)
         h = g.op("ReduceSum", g.op("Mul", g.op("Unsqueeze", h, g.ints([2])), axes), g.ints([1]), keepdims=0)
     g.op("Identity", h, out="heading")
     dim = info_dim(player, bool(net.cfg.memory))
