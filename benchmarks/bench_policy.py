@@ -183,15 +183,41 @@ def _ort_floors(net, feats: torch.Tensor, player: str, x: torch.Tensor) -> dict[
         [helper.make_tensor_value_info("y", TensorProto.DOUBLE, ["B", x.shape[1]])]),
         opset_imports=[helper.make_opsetid("", OPSET)])
     empty.ir_version = min(empty.ir_version, 10)
-    out = {}
-    for label, model, name, arr in (
+    cases = [
         ("bare MLP on ONNX Runtime (ready features)", mlp_model(net), "f", feats.numpy()),
         ("ONNX Runtime, feature nodes only", features_model(net, player), "info", x.numpy()),
         ("ONNX Runtime, empty graph (call overhead)", empty, "info", x.numpy()),
-    ):
+    ]
+    traced = _ort_traced(net, player, x)
+    if traced is not None:
+        cases.append(("ONNX Runtime, torch.onnx.export graph of FusedPolicy (the export before onnx_graph)", traced, "info",
+                      x.numpy()))
+    out = {}
+    for label, model, name, arr in cases:
         sess = ort.InferenceSession(model.SerializeToString(), _ort_session_options(ort, 1), providers=["CPUExecutionProvider"])
         out[label] = (lambda s=sess, n=name, a=arr: s.run(None, {n: a}))
     return out
+
+
+def _ort_traced(net, player: str, x: torch.Tensor):
+    """``torch.onnx.export`` (dynamo) of :class:`FusedPolicy`, the ONNX export up to the hand-built graph: the
+    in-run baseline of its latency (None without onnxscript)."""
+    try:
+        import contextlib
+        import io
+        import logging
+
+        import onnxscript  # noqa: F401
+    except ImportError:
+        return None
+    from learngame.policies.fast import FusedPolicy
+
+    logging.getLogger("torch.onnx").setLevel(logging.ERROR)
+    batch = torch.export.Dim("batch", min=1)
+    with contextlib.redirect_stdout(io.StringIO()), torch.no_grad():
+        prog = torch.onnx.export(FusedPolicy(net, player).eval(), (x.repeat(3, 1),), dynamo=True, input_names=["info"],
+                                 output_names=["heading"], dynamic_shapes={"x": {0: batch}}, optimize=True)
+    return prog.model_proto
 
 
 def _stats(times: list[float]) -> dict[str, float]:
