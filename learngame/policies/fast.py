@@ -8,7 +8,8 @@ This module computes the SAME numbers from the packed tensor of :mod:`learngame.
   / ``evader_columns`` (the library's one feature implementation, which calls the game module's RCS) ->
   the checkpoint's :class:`~learngame.policies.mlp.HeadingPolicy` -> world-frame heading. Plain tensor ops,
   no TensorDict, no host synchronisation in traced form: the batched path, and the program that
-  ``learngame export`` traces into ONNX / TorchScript / ``torch.export``.
+  ``learngame export`` traces into TorchScript / ``torch.export`` (its ONNX graph, written node by node in
+  :mod:`learngame.policies.onnx_graph`, is tested against this module).
 - a numba kernel (:func:`_decide_rows`) for small CPU batches: the features row by row with the game's
   scalar formulas (:mod:`learngame.game.scalar`) and the MLP with BLAS matrix-vector products, in float32
   on the same float32 input as the network. ``tests/test_fastpath.py`` checks it against the torch module
