@@ -8,7 +8,10 @@ through ``PolicyStrategy.act`` (TensorDict in, features, network) and through th
 
 Part 2 (``--latency``, batch 1, same states as part 1): per-decision time of ``act``, the fast path (tensor and
 numpy entry points), ONNX Runtime and TorchScript programs written by ``learngame export``, and the bare MLP
-(``nn.Sequential`` on ready features), with the ratio expert / fast path.
+(``nn.Sequential`` on ready features), with the ratio expert / path; and ONNX Runtime's floors with the export's
+session options: the bare MLP, the feature nodes alone, an empty graph (the cost of one session run), plus the
+``torch.onnx.export`` graph the export used before :mod:`learngame.policies.onnx_graph` (with onnxscript).
+Median and p95 with distribution-free 95% intervals, mean with a bootstrap one.
 
 Part 3 (``--throughput``): decisions/s of the fast path (packed information set -> heading) against the bare
 MLP on ready features, interleaved in one run, at each batch size (issue 19's target: >= 80%).
