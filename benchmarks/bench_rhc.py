@@ -24,6 +24,11 @@ Sections (each prints JSON rows as it goes; markdown tables at the end):
                E_d) at N = 5 and 10: torch ``solve_multistart`` from the expert's starts vs the peers from the
                same starts vs the reference best (SLSQP from 32 starts, 500 iterations, + IPOPT). Instances
                where torch is worse by > 1e-3 are saved with ``--save-fixtures DIR``.
+``methods``    (``--methods M``) M held-out single optimisations per inner game and N, as ``inner``: the expert's
+               inner solver with ``method: trust_region`` (the default) against ``method: line_search`` from the
+               same starts (CPU default backend), paired: instances where one is worse than the other by
+               > 1e-3 relative, infeasible where the other is feasible, wall time of each (median of
+               ``--reps``). Decides whether the line search still earns its place (issue 18).
 ``against``    (``--against COMMIT``) the expert of this checkout against the expert of another commit, same
                run: the same ``--peer-sample`` held-out decisions per game (saved once, loaded by both), each
                tree in its own worker subprocess (``git worktree add`` of COMMIT first on ``PYTHONPATH``;
@@ -40,6 +45,7 @@ of generic states, states near the obstacle (clearance < 0.5) and near capture r
     python benchmarks/bench_rhc.py --quick
     python benchmarks/bench_rhc.py --sizes 1 64 1024 4096 --reps 3 --peer-sample 36 --instances 200 --inner 100
     python benchmarks/bench_rhc.py --sections against --against 5147813 --reps 3 --peer-sample 48
+    python benchmarks/bench_rhc.py --sections methods --methods 150 --reps 3
 """
 
 from __future__ import annotations
@@ -433,6 +439,48 @@ def bench_inner(game: str, M: int, N: int, seed: int, peers: dict, fixtures: Pat
 
 
 # ------------------------------------------------------------------------------------------------
+# methods: the inner solver's trust region against its line search
+# ------------------------------------------------------------------------------------------------
+
+
+def bench_methods(game: str, M: int, N: int, seed: int, reps: int, families: tuple[str, ...] = FAMILIES) -> dict:
+    """``trust_region`` vs ``line_search`` on ``M`` held-out inner instances of ``game``, the expert's starts."""
+    opts = PeerOptions(N=N)
+    n_starts = 9 if game == "E_d" else opts.n_starts
+    s = sample_inner(game, M, N, seed, families)
+    probs = [s.problem(m, opts) for m in range(M)]
+    starts = np.stack([expert_starts(probs[m], s.base_heading(m), n_starts) for m in range(M)])
+    tp = adapter.torch_inner_problem(game, adapter.to_tensordict(s.info),
+                                     None if s.target is None else torch.as_tensor(s.target), opts)
+    methods = ("trust_region", "line_search")
+    res, secs = {}, {m: [] for m in methods}
+    for _ in range(reps):  # interleaved repetitions (the first also loads the compiled kernels)
+        for method in methods:
+            t0 = time.perf_counter()
+            res[method] = adapter.torch_inner_solve(tp, starts, opts, method=method)
+            secs[method].append(time.perf_counter() - t0)
+    minimise = probs[0].sign > 0
+    val = {k: np.array([probs[m].objective(res[k]["theta"][m]) for m in range(M)]) for k in methods}
+    feas = {k: np.array([probs[m].violation(res[k]["theta"][m]) <= opts.viol_tol for m in range(M)]) for k in methods}
+    both = feas["trust_region"] & feas["line_search"]
+    g = np.array([gap(val["trust_region"][m], val["line_search"][m], minimise) for m in range(M)])
+    n = int(both.sum())
+    row = {"section": "methods", "game": game, "N": N, "instances": M, "families": list(families), "both_feasible": n,
+           "tr_worse_by_1e-3": proportion_ci(int((g[both] > REL_TOL).sum()), n),
+           "ls_worse_by_1e-3": proportion_ci(int((g[both] < -REL_TOL).sum()), n),
+           "tr_infeasible_ls_feasible": int((~feas["trust_region"] & feas["line_search"]).sum()),
+           "ls_infeasible_tr_feasible": int((feas["trust_region"] & ~feas["line_search"]).sum()),
+           "tr_worse_instances": [[int(m), float(g[m]), FAMILIES[int(s.family[m])]]
+                                  for m in np.flatnonzero(both & (g > REL_TOL))],
+           "ls_worse_instances": [[int(m), float(-g[m]), FAMILIES[int(s.family[m])]]
+                                  for m in np.flatnonzero(both & (g < -REL_TOL))],
+           **{f"{k}_s": float(np.median(secs[k][1:] if reps > 1 else secs[k])) for k in methods},
+           **{f"{k}_iters_mean": float(res[k]["iters"].mean()) for k in methods},
+           **{f"{k}_converged": float(res[k]["converged"].mean()) for k in methods}}
+    return emit(row)
+
+
+# ------------------------------------------------------------------------------------------------
 # against: this checkout's expert vs another commit's, same run
 # ------------------------------------------------------------------------------------------------
 
@@ -496,6 +544,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--instances", type=int, default=None, help="decisions per game scored by game value (0 = skip)")
     ap.add_argument("--inner", type=int, default=None, help="inner instances per game and N (0 = skip)")
     ap.add_argument("--inner-N", type=int, nargs="*", default=[5, 10])
+    ap.add_argument("--methods", type=int, default=None, help="inner instances per game and N of 'methods' (default 150)")
     ap.add_argument("--inner-games", nargs="*", default=list(INNER_GAMES), choices=INNER_GAMES)
     ap.add_argument("--inner-families", nargs="*", default=list(FAMILIES), choices=FAMILIES,
                     help="state families of the inner instances (e.g. near_obstacle only)")
@@ -523,7 +572,7 @@ def main(argv: list[str] | None = None) -> int:
             "casadi": available() and __import__("casadi").__version__, "argv": sys.argv[1:],
             "load_avg": os.getloadavg()}
     emit({"meta": meta})
-    peers = make_peers() if set(args.sections) - {"against"} else {}
+    peers = make_peers() if set(args.sections) - {"against", "methods"} else {}
     speed, agree, inner = [], [], []
     if "speed" in args.sections:
         for g in args.games:
@@ -537,6 +586,12 @@ def main(argv: list[str] | None = None) -> int:
             for g in args.inner_games:
                 inner.append(bench_inner(g, n_inner, N, args.seed + 2000, peers, args.save_fixtures, args.progress,
                                          tuple(args.inner_families)))
+    methods = []
+    if "methods" in args.sections:
+        n_m = args.methods if args.methods is not None else (4 if q else 150)
+        for N in args.inner_N:
+            for g in args.inner_games:
+                methods.append(bench_methods(g, n_m, N, args.seed + 4000, reps, tuple(args.inner_families)))
     against = []
     if "against" in args.sections:
         if not args.against:
@@ -566,6 +621,15 @@ def main(argv: list[str] | None = None) -> int:
         for r in agree:
             print(f"| {r['game']} | {r['compared']} | {fmt(r['torch_within_1e-3_or_better'])} | {r['torch_better_by_1e-3']} | "
                   f"{r['torch_infeasible_where_peer_feasible']} | {r['gap_max']:.2g} |")
+    if methods:
+        print("\n| inner game | N | both feasible | trust region worse by 1e-3 | line search worse by 1e-3 | "
+              "TR infeasible (LS feasible) | LS infeasible (TR feasible) | TR s | LS s | TR iters | LS iters |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
+        for r in methods:
+            print(f"| {r['game']} | {r['N']} | {r['both_feasible']} | {fmt(r['tr_worse_by_1e-3'])} | "
+                  f"{fmt(r['ls_worse_by_1e-3'])} | {r['tr_infeasible_ls_feasible']} | {r['ls_infeasible_tr_feasible']} | "
+                  f"{r['trust_region_s']:.3g} | {r['line_search_s']:.3g} | {r['trust_region_iters_mean']:.3g} | "
+                  f"{r['line_search_iters_mean']:.3g} |")
     if inner:
         cols = ["torch", *names]
         print("\n| inner game | N | n | torch vs best peer | torch better than best peer | "

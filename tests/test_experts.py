@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -17,7 +19,6 @@ from learngame.experts.gauss_seidel import (
     solve_deceptive,
     solve_game,
 )
-from learngame.experts.slsqp import GAMES, random_info, random_inner_problems, reference_starts, slsqp_solve
 from learngame.experts.solver import solve_multistart
 from learngame.experts.strategies import DeceptiveSettings, RHCSettings
 from learngame.game.dynamics import heading_to_velocity, rollout_positions
@@ -26,6 +27,9 @@ from learngame.info import pursuer_info
 from learngame.scenario import scenario_params
 from learngame.simulate import simulate, summarize
 from learngame.strategies.registry import make_strategy
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from tests.fixtures.slsqp import GAMES, random_info, random_inner_problems, reference_starts, slsqp_solve  # noqa: E402
 
 D = torch.float64
 

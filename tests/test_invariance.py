@@ -22,8 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.bench_symmetry import ISSUE_TABLE, chase, symmetric_starts  # noqa: E402
 from learngame.experts.gauss_seidel import GSOptions, solve_game  # noqa: E402
-from learngame.experts.slsqp import random_info  # noqa: E402
 from learngame.experts.solver import SolverOptions  # noqa: E402
+from tests.fixtures.slsqp import random_info  # noqa: E402
 
 D = torch.float64
 BACKENDS = {"numba": SolverOptions(backend="numba"), "torch": SolverOptions(backend="torch", compile=False)}

@@ -15,9 +15,11 @@ from learngame.experts import cpu_kernels as ck
 from learngame.experts.gauss_seidel import GSOptions, inner_problem_starts, solve_game
 from learngame.experts.linalg import modified_newton
 from learngame.experts.problems import derivs
-from learngame.experts.slsqp import GAMES, random_info, random_inner_problems
 from learngame.experts.solver import SolverOptions, _iteration_fn, numba_rows, solve_multistart
 from learngame.experts.strategies import DeceptiveSettings, RHCSettings
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from tests.fixtures.slsqp import GAMES, random_info, random_inner_problems  # noqa: E402
 
 D = torch.float64
 TORCH = SolverOptions(backend="torch", compile=False)

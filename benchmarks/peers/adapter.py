@@ -15,7 +15,7 @@ solver internals only has to re-point this file. Entry points used:
 
 from __future__ import annotations
 
-from dataclasses import fields
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -52,20 +52,20 @@ def expert_settings(spec: str, settings: dict[str, Any] | None = None, player: s
 
 
 def peer_options(s: RHCSettings, relevance: str = "logistic", viol_tol: float | None = None) -> PeerOptions:
-    """The peers' options equal to what the expert builds from ``s`` (``_RHCBase.__init__``)."""
+    """The peers' options equal to what the expert builds from ``s`` (``_RHCBase.__init__``): its game fields."""
     if s.objective != "paper":
         raise ValueError(f"the peers implement the paper's payoff only, not objective={s.objective!r}")
-    vt = GSOptions().viol_tol if viol_tol is None else viol_tol
-    return PeerOptions(N=s.N, tol=s.tol, max_sweeps=s.max_sweeps, n_starts=s.n_starts, margin=s.margin,
-                       safe_segments=s.safe_segments, relevance=s.relevance or relevance, risk_time=s.risk_time,
-                       viol_tol=vt, tie_tol=s.tie_tol, risk_starts=s.risk_starts)
+    kw = s.game_fields()
+    kw["relevance"] = s.relevance or relevance
+    if viol_tol is not None:
+        kw["viol_tol"] = viol_tol
+    return PeerOptions(**kw)
 
 
 def gs_options(p: PeerOptions, max_iter: int | None = None) -> Any:
     """``GSOptions`` equal to the peers' options (solver iteration cap: the expert's default unless given)."""
     s = SolverOptions() if max_iter is None else SolverOptions(max_iter=max_iter)
-    kw = {f.name: getattr(p, f.name) for f in fields(PeerOptions)}
-    return GSOptions(**kw, solver=s)
+    return GSOptions(**p.game_fields(), solver=s)
 
 
 def make_expert(player: str, spec: str, settings: dict[str, Any] | None = None, scenario=None):
@@ -118,10 +118,14 @@ def torch_objective(prob, theta: np.ndarray) -> np.ndarray:
     return prob.objective(torch.as_tensor(theta, dtype=DTYPE)).numpy()
 
 
-def torch_inner_solve(prob, starts: np.ndarray, p: PeerOptions, max_iter: int | None = None) -> dict[str, np.ndarray]:
-    """The expert's multi-start inner solve from ``starts [M, K, N]``: ``theta, violation, feasible, converged``."""
-    opts = gs_options(p, max_iter)
-    res, feas = _solver.solve_multistart(prob, torch.as_tensor(starts, dtype=DTYPE), opts.solver, p.viol_tol)
+def torch_inner_solve(prob, starts: np.ndarray, p: PeerOptions, max_iter: int | None = None,
+                      method: str | None = None) -> dict[str, np.ndarray]:
+    """The expert's multi-start inner solve from ``starts [M, K, N]``: ``theta, violation, feasible, converged``
+    (``method``: ``SolverOptions.method``, default the expert's)."""
+    sopts = gs_options(p, max_iter).solver
+    if method is not None:
+        sopts = replace(sopts, method=method)
+    res, feas = _solver.solve_multistart(prob, torch.as_tensor(starts, dtype=DTYPE), sopts, p.viol_tol)
     return {"theta": res.theta.numpy(), "violation": res.violation.numpy(), "feasible": feas.numpy(),
             "converged": res.converged.numpy(), "iters": res.iters.numpy()}
 

@@ -52,7 +52,8 @@ def _relevance_ca(ca, z, name: str):
 
 
 SMOOTHING = (1e-3, 1e-5)
-"""The payoff-norm smoothing continuation (``learngame.experts.solver.SMOOTHING``)."""
+"""IPOPT's payoff-norm smoothing continuation (the expert's ``learngame.experts.spec.SMOOTHING`` less its first,
+coarsest stage)."""
 
 
 def _n_params(kind: str, N: int, risk: bool) -> int:

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from learngame.experts.spec import LEAN_CLEARANCE
+
 from .np_problems import (
     PeerOptions,
     deceptive_problem,
@@ -36,8 +38,6 @@ from .np_problems import (
     velocity_change,
     zigzag_start,
 )
-
-LEAN_CLEARANCE = 0.25  # = learngame.experts.gauss_seidel.LEAN_CLEARANCE
 
 
 @dataclass

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from learngame.experts.spec import GameFields, scatter_offsets
+
 # --------------------------------------------------------------------------------------------------
 # relevance functions gamma(z) = gamma_tilde(min(z, 0)) and their first derivative
 # --------------------------------------------------------------------------------------------------
@@ -296,21 +298,8 @@ class NpProblem:
 # --------------------------------------------------------------------------------------------------
 
 
-@dataclass
-class PeerOptions:
-    """The expert's options that shape the problems and Algorithm 1 (defaults = ``GSOptions``)."""
-
-    N: int = 10
-    tol: float = 5e-3
-    max_sweeps: int = 20
-    n_starts: int = 5
-    margin: float = 0.0
-    safe_segments: bool = False
-    relevance: str = "logistic"
-    risk_time: str = "absolute"
-    viol_tol: float = 1e-6
-    tie_tol: float = 1e-6
-    risk_starts: int = 8
+PeerOptions = GameFields
+"""The expert's options that shape the problems and Algorithm 1: the same class (``learngame.experts.spec``)."""
 
 
 def _f(x) -> float:
@@ -385,8 +374,6 @@ def deceptive_starts(flee: float, to_obstacle: float, n_starts: int, N: int) -> 
 
 def scatter_starts(base: float, K: int, N: int) -> np.ndarray:
     """``gauss_seidel.scatter_starts`` for one instance: ``[K, N]``, base plus the Weyl-sequence offsets."""
-    from learngame.experts.gauss_seidel import scatter_offsets  # the offsets themselves (plain numbers)
-
     return base + np.array(scatter_offsets(K, N)).reshape(K, N)
 
 

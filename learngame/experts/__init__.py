@@ -1,10 +1,15 @@
 """RHC game experts of the paper (Algorithm 1, Sec. 5.1): batched torch solvers and their strategies.
 
+- :mod:`~learngame.experts.spec`: every constant and shared option (the game's settings) once.
 - :mod:`~learngame.experts.problems`: the inner problems (P/E argmin/argmax, E_d) with closed-form derivatives.
-- :mod:`~learngame.experts.solver`: batched augmented-Lagrangian Newton solver with multi-start.
+- :mod:`~learngame.experts.linalg`: batched modified Cholesky and Steihaug-Toint CG.
+- :mod:`~learngame.experts.solver`: batched augmented-Lagrangian trust-region Newton solver with multi-start.
 - :mod:`~learngame.experts.gauss_seidel`: Pursuer_Game / Evader_Game (Gauss-Seidel) and E_d.
+- :mod:`~learngame.experts.cpu_kernels`, :mod:`~learngame.experts.cpu_games`: the same solver and loop compiled
+  for the CPU with numba.
 - :mod:`~learngame.experts.strategies`: Strategy classes and the registry factories.
-- :mod:`~learngame.experts.slsqp`: SciPy SLSQP reference solving the same inner problems (lazy scipy import).
+
+(The SciPy SLSQP reference that the tests use lives in ``tests/fixtures/slsqp.py``.)
 """
 
 from learngame.experts.strategies import (

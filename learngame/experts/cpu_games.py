@@ -11,33 +11,54 @@ removes is the per-sweep Python: at batch 1 a decision costs a fraction of a mil
 from __future__ import annotations
 
 import math
-import os
-from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from learngame.experts import cpu_kernels
-from learngame.experts.cpu_kernels import EVADER, PURSUER, _capture, _relevance, multistart
-
-LEAN_CLEARANCE = 0.25  # = gauss_seidel.LEAN_CLEARANCE
-
-
-def _drop_stale_cache() -> None:
-    """numba's on-disk cache of this module's functions is keyed on THIS file only, yet they inline the
-    kernels of :mod:`learngame.experts.cpu_kernels`: after an edit (or a pull) of that file the cached
-    ``solve_game`` would still run the old inner solver. Drop cache entries older than the kernels' source."""
-    cache = Path(__file__).with_name("__pycache__")
-    try:
-        newest = os.stat(cpu_kernels.__file__).st_mtime
-        stale = [f for f in cache.glob(f"{Path(__file__).stem}.*.nb[ic]") if f.stat().st_mtime < newest]
-        for f in stale:
-            f.unlink()
-    except OSError:  # read-only install or a concurrent cleanup: numba recompiles or uses what is there
-        pass
+from learngame.experts import cpu_kernels, spec
+from learngame.experts.cpu_kernels import EVADER, PURSUER, MultiOut, _capture, _relevance, multistart
+from learngame.experts.spec import LEAN_CLEARANCE
 
 
-_drop_stale_cache()
+class GameParams(NamedTuple):
+    """The Gauss-Seidel loop's settings (``gauss_seidel.GSOptions``) as :func:`solve_game` reads them."""
+
+    n_starts: int
+    scatter: np.ndarray
+    """``[K, N]`` offsets of the pursuer's scattered starts (``spec.scatter_offsets``; ``K = 0``: none)."""
+    tol: float
+    max_sweeps: int
+    cold_always: bool
+    select_last: bool
+    tie_tol: float
+
+
+class GameOut(NamedTuple):
+    """:func:`solve_game`'s results per decision."""
+
+    theta_p: np.ndarray
+    theta_e: np.ndarray
+    conv: np.ndarray
+    sweeps: np.ndarray
+    cyc: np.ndarray
+    best: np.ndarray
+    value: np.ndarray
+    feas: np.ndarray
+    stal: np.ndarray
+    capped: np.ndarray
+    kkt: np.ndarray
+    tied: np.ndarray
+
+
+def game_out(B: int, N: int) -> GameOut:
+    """Zeroed :class:`GameOut` arrays for ``B`` decisions of ``N`` steps."""
+    i, b = np.int64, np.bool_
+    return GameOut(np.zeros((B, N)), np.zeros((B, N)), np.zeros(B, b), np.zeros(B, i), np.zeros(B, b), np.zeros(B, i),
+                   np.zeros(B), np.zeros(B, b), np.zeros(B, b), np.zeros(B, i), np.zeros(B, b), np.zeros(B, b))
+
+
+cpu_kernels.drop_stale_cache(__file__, (cpu_kernels.__file__, spec.__file__))
 
 
 @njit(cache=True, error_model="numpy")
@@ -98,15 +119,14 @@ def _seq_change(t1, t2, s):
 
 
 @njit(cache=True, error_model="numpy")
-def _solve(kind, risk, rid, rows, D, starts, mask, lam, mu, margin, warm_omega, viol_tol, opt, sm_st, pp_st):
+def _solve(kind, risk, rid, rows, D, starts, mask, lam, mu, sp):
     """``multistart`` for a pursuer/evader problem ``D`` (the E_d-only fields are zeros). Returns its out arrays."""
     M, K, N = starts.shape
-    th, lm, m_, sm, vi = np.zeros((M, N)), np.zeros((M, N)), np.zeros(M), np.zeros(M), np.zeros(M)
-    it, cv, st, cp, pr, fe = np.zeros(M, np.int64), np.zeros(M, np.bool_), np.zeros(M, np.bool_), \
-        np.zeros(M, np.int64), np.zeros(M, np.int64), np.zeros(M, np.bool_)
-    multistart(kind, risk, rid, rows, D, margin, starts, mask, lam, mu, warm_omega, viol_tol, opt, sm_st, pp_st, th, lm,
-               m_, sm, vi, it, cv, st, cp, pr, fe)
-    return th, lm, m_, vi, cv, st, cp
+    o = MultiOut(np.zeros((M, N)), np.zeros((M, N)), np.zeros(M), np.zeros(M), np.zeros(M), np.zeros(M, np.int64),
+                 np.zeros(M, np.bool_), np.zeros(M, np.bool_), np.zeros(M, np.int64), np.zeros(M, np.int64),
+                 np.zeros(M, np.bool_))
+    multistart(kind, risk, rid, rows, D, starts, mask, lam, mu, sp, o)
+    return o.theta, o.lam, o.mu, o.viol, o.conv, o.stall, o.capped
 
 
 @njit(cache=True, error_model="numpy")
@@ -134,14 +154,14 @@ def _payoff(xp, thp, ap, xe, the, ae, cap, Xp, Xe):
 
 
 @njit(cache=True, error_model="numpy")
-def solve_game(pursuer_deciding, risk, rid, Dp, De, up, ue, warm_p, has_wp, warm_e, n_starts, scatter, tol, max_sweeps,
-               viol_tol, cold_always, select_last, tie_tol, margin, warm_omega, opt, sm_st, pp_st, o_thp, o_the, o_conv,
-               o_sweeps, o_cyc, o_best, o_value, o_feas, o_stal, o_capped, o_kkt, o_tied):
+def solve_game(pursuer_deciding, risk, rid, Dp, De, up, ue, warm_p, has_wp, warm_e, gp, sp, out):
     """Algorithm 1 for ``B`` decisions (see the module docstring): the pursuer's and the evader's problems
     ``Dp, De`` (:class:`~learngame.experts.cpu_kernels.Data`; their ``tgt`` and ``path`` are overwritten with the
     opponent's plans sweep by sweep), ``up, ue`` the players' speeds; ``warm_p/warm_e [B, N]`` (NaN rows: none;
-    ``has_wp`` False: no pursuer warm slot at all); ``scatter [K, N]``: the offsets of the pursuer's scattered
-    starts (``gauss_seidel.scatter_offsets``)."""
+    ``has_wp`` False: no pursuer warm slot at all); ``gp``: :class:`GameParams`, ``sp``: the inner solver's
+    ``cpu_kernels.SolverParams``; results in ``out`` (:class:`GameOut`)."""
+    n_starts, scatter, tol, max_sweeps, viol_tol = gp.n_starts, gp.scatter, gp.tol, gp.max_sweeps, sp.viol_tol
+    cold_always, select_last, tie_tol = gp.cold_always, gp.select_last, gp.tie_tol
     xp, ap, wp, r2p, Pp, r_o = Dp.x0, Dp.a, Dp.w, Dp.r2, Dp.P, Dp.r_o
     xe, ae, we, r2e = De.x0, De.a, De.w, De.r2
     tgt_p, tgt_e, path_p, path_e = Dp.tgt, De.tgt, Dp.path, De.path
@@ -217,16 +237,15 @@ def solve_game(pursuer_deciding, risk, rid, Dp, De, up, ue, warm_p, has_wp, warm
                     for k in range(2, K):
                         mk[i, k] = every[i, k] and fan
             r_th, r_lam, r_mu, r_v, r_cv, r_st, r_cp = _solve(
-                PURSUER, risk, rid, rows, Dp, st, mk, np.zeros((M, N)), np.zeros(M), margin, warm_omega, viol_tol, opt,
-                sm_st, pp_st)
+                PURSUER, risk, rid, rows, Dp, st, mk, np.zeros((M, N)), np.zeros(M), sp)
             if has_wp and not cold_always:
-                _poor(PURSUER, risk, rid, rows, Dp, st, mk, every, margin, warm_omega, viol_tol, opt, sm_st, pp_st, r_th,
+                _poor(PURSUER, risk, rid, rows, Dp, st, mk, every, sp, r_th,
                       r_lam, r_mu, r_v, r_cv, r_st, r_cp)
         else:
             st, mk = _side(old_p, lam_p, rows, xp, tgt_p, math.pi / 4)
             lm0, mu0 = _take(lam_p, mu_p, rows)
             r_th, r_lam, r_mu, r_v, r_cv, r_st, r_cp = _solve(
-                PURSUER, risk, rid, rows, Dp, st, mk, lm0, mu0, margin, warm_omega, viol_tol, opt, sm_st, pp_st)
+                PURSUER, risk, rid, rows, Dp, st, mk, lm0, mu0, sp)
         # --- evader's argmax given [u]_j
         for i in range(M):
             b = rows[i]
@@ -247,16 +266,14 @@ def solve_game(pursuer_deciding, risk, rid, Dp, De, up, ue, warm_p, has_wp, warm
                     for k in range(1, K):
                         mk[i, k] = fan
             e_th, e_lam, e_mu, e_v, e_cv, e_st, e_cp = _solve(
-                EVADER, False, rid, rows, De, st, mk, np.zeros((M, N)), np.zeros(M), margin, warm_omega, viol_tol, opt,
-                sm_st, pp_st)
+                EVADER, False, rid, rows, De, st, mk, np.zeros((M, N)), np.zeros(M), sp)
             if not cold_always:
-                _poor(EVADER, False, rid, rows, De, st, mk, np.ones((M, K), np.bool_), margin, warm_omega, viol_tol, opt,
-                      sm_st, pp_st, e_th, e_lam, e_mu, e_v, e_cv, e_st, e_cp)
+                _poor(EVADER, False, rid, rows, De, st, mk, np.ones((M, K), np.bool_), sp, e_th, e_lam, e_mu, e_v, e_cv, e_st, e_cp)
         else:
             st, mk = _side(old_e, lam_e, rows, tgt_e, xe, math.pi / 3)
             lm0, mu0 = _take(lam_e, mu_e, rows)
             e_th, e_lam, e_mu, e_v, e_cv, e_st, e_cp = _solve(
-                EVADER, False, rid, rows, De, st, mk, lm0, mu0, margin, warm_omega, viol_tol, opt, sm_st, pp_st)
+                EVADER, False, rid, rows, De, st, mk, lm0, mu0, sp)
         # --- values, history, convergence
         for i in range(M):
             b = rows[i]
@@ -298,8 +315,7 @@ def solve_game(pursuer_deciding, risk, rid, Dp, De, up, ue, warm_p, has_wp, warm
                 old[i] = th_p[todo[i]]
             st, mk = _side(old, lam_p, todo, xp, tgt_p, math.pi / 4)
             lm0, mu0 = _take(lam_p, mu_p, todo)
-            n_th, _, _, _, _, _, n_cp = _solve(PURSUER, False, rid, todo, Dp, st, mk, lm0, mu0, margin, warm_omega,
-                                               viol_tol, opt, sm_st, pp_st)
+            n_th, _, _, _, _, _, n_cp = _solve(PURSUER, False, rid, todo, Dp, st, mk, lm0, mu0, sp)
             for i in range(todo.shape[0]):
                 th_pn[todo[i]] = n_th[i]
                 capped[todo[i]] += n_cp[i]
@@ -338,12 +354,12 @@ def solve_game(pursuer_deciding, risk, rid, Dp, De, up, ue, warm_p, has_wp, warm
                     if Hv[b, s] <= viol_tol and math.isfinite(Hs[b, s]) and Hs[b, s] < kv:
                         kv, by_value = Hs[b, s], s
                 tied = by_value != best
-        o_thp[b], o_the[b] = Hp[b, best], He[b, best]
-        o_best[b] = best
-        o_value[b] = Hs[b, best] if pursuer_deciding else -Hs[b, best]
-        o_feas[b] = Hv[b, best] <= viol_tol and math.isfinite(Hs[b, best])
-        o_stal[b], o_kkt[b] = Hst[b, best], Hk[b, best]
-        o_conv[b], o_sweeps[b], o_cyc[b], o_capped[b], o_tied[b] = conv[b], sweeps[b], cyc[b], capped[b], tied
+        out.theta_p[b], out.theta_e[b] = Hp[b, best], He[b, best]
+        out.best[b] = best
+        out.value[b] = Hs[b, best] if pursuer_deciding else -Hs[b, best]
+        out.feas[b] = Hv[b, best] <= viol_tol and math.isfinite(Hs[b, best])
+        out.stal[b], out.kkt[b] = Hst[b, best], Hk[b, best]
+        out.conv[b], out.sweeps[b], out.cyc[b], out.capped[b], out.tied[b] = conv[b], sweeps[b], cyc[b], capped[b], tied
 
 
 @njit(cache=True, error_model="numpy")
@@ -399,7 +415,7 @@ def _side(old, lam, rows, frm, to, spread):
 
 
 @njit(cache=True, error_model="numpy")
-def _poor(kind, risk, rid, rows, D, st, mk, every, margin, warm_omega, viol_tol, opt, sm_st, pp_st, th, lam, mu, viol,
+def _poor(kind, risk, rid, rows, D, st, mk, every, sp, th, lam, mu, viol,
           conv, stal, capped):
     """Re-solve with every start (``every``: the starts there are) the rows whose reduced first-sweep start set
     ended poorly (in place)."""
@@ -411,7 +427,7 @@ def _poor(kind, risk, rid, rows, D, st, mk, every, margin, warm_omega, viol_tol,
         for k in range(mk.shape[1]):
             if mk[i, k] != every[i, k]:
                 reduced = True
-        if reduced and (viol[i] > viol_tol or not conv[i]):
+        if reduced and (viol[i] > sp.viol_tol or not conv[i]):
             sel[i] = True
             n += 1
     if n == 0:
@@ -426,7 +442,7 @@ def _poor(kind, risk, rid, rows, D, st, mk, every, margin, warm_omega, viol_tol,
         mk2[i] = every[idx[i]]
         rows2[i] = rows[idx[i]]
     r_th, r_lam, r_mu, r_v, r_cv, r_st, r_cp = _solve(kind, risk, rid, rows2, D, st2, mk2, np.zeros((n, N)),
-                                                      np.zeros(n), margin, warm_omega, viol_tol, opt, sm_st, pp_st)
+                                                      np.zeros(n), sp)
     for i in range(n):
         k = idx[i]
         th[k], lam[k], mu[k], viol[k], conv[k], stal[k] = r_th[i], r_lam[i], r_mu[i], r_v[i], r_cv[i], r_st[i]

@@ -3,9 +3,9 @@
 The torch solver (:mod:`learngame.experts.solver`) runs every instance of a batch in lockstep with tensor
 ops; on a CPU each op costs microseconds of dispatch on ``[M, 10]``-sized tensors, so a batch-1 decision
 spends almost all its time in overhead, and large batches are memory-bound on ``[M, N, N]`` temporaries.
-This module is the SAME algorithm -- augmented Lagrangian, Gill-Murray-Wright modified Newton with a
-negative-curvature direction, the batched line-search ladder (evaluated lazily: the full step first),
-inexact inner solves, multiplier/penalty schedule, duplicate-start pruning, the smoothing continuation and
+This module is the SAME algorithm -- augmented Lagrangian, trust-region Newton (Steihaug-Toint CG on the
+exact Hessian, the Gill-Murray-Wright modified Cholesky certifying that no negative curvature is left) or the
+line-search variant (modified Newton step, the batched ladder evaluated lazily), inexact inner solves, multiplier/penalty schedule, duplicate-start pruning, the smoothing continuation and
 the multi-start choice by the exact objective -- written as scalar loops over one instance and compiled
 by numba (``cache=True``: compiled once per machine, then loaded in ~1 s). It serves CPU tensors in
 float64 through :func:`learngame.experts.solver.solve_multistart`; ``tests/test_experts.py`` checks it
@@ -14,16 +14,41 @@ against the torch solver (same objective values and derivatives to 1e-12, same s
 The formulas mirror :mod:`learngame.experts.problems` line by line (which cites the paper and is checked
 against autograd of :mod:`learngame.game`): the payoff norms, the RCS risk ``gamma(g)^2 d^T P d`` with
 ``P = K^T Q K`` from ``risk_matrices``, the relevance functions of ``learngame.game.sensitivity``, the
-pure-pursuit model of ``learngame.game.dynamics``.
+pure-pursuit model of ``learngame.game.dynamics``. Kernels receive NamedTuples: the problem data
+(:class:`Data`), the solver's settings (:class:`SolverParams`), the outputs (:class:`MultiOut`) and per-row
+scratch buffers (:class:`Scratch`), not positional vectors.
 """
 
 from __future__ import annotations
 
 import math
+import os
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+
+from learngame.experts import spec
+from learngame.experts.spec import LINE_SEARCH, TR
+
+
+def drop_stale_cache(module_file: str, sources: tuple[str, ...]) -> None:
+    """numba's on-disk cache of a module's functions is keyed on that module's file only, yet they inline
+    constants and functions of ``sources`` (``spec.TR``, ``spec.LEAN_CLEARANCE``, these kernels): after an edit (or
+    a pull) of one of them the cache would still run the old code. Drop the module's cache entries older than
+    the newest of ``sources``."""
+    cache = Path(module_file).with_name("__pycache__")
+    try:
+        newest = max(os.stat(f).st_mtime for f in sources)
+        for f in cache.glob(f"{Path(module_file).stem}.*.nb[ic]"):
+            if f.stat().st_mtime < newest:
+                f.unlink()
+    except (OSError, ValueError):  # read-only install or a concurrent cleanup: numba recompiles or uses what is there
+        pass
+
+
+drop_stale_cache(__file__, (spec.__file__,))
 
 PURSUER, EVADER, DECEPTIVE = 0, 1, 2
 KIND_CODES = {"pursuer": PURSUER, "evader": EVADER, "deceptive": DECEPTIVE}
@@ -63,8 +88,94 @@ class Data(NamedTuple):
     """``[M]`` E_d: weight of ``D``."""
 
 
-_ALPHAS = np.array([1.0, 0.5, 0.25, 0.1, 0.03, 0.01, 1e-3])
-_NCS = np.array([0.5, 0.15, 0.05])
+_ALPHAS = np.array(LINE_SEARCH.alphas)
+_NCS = np.array(LINE_SEARCH.nc)
+
+
+class SolverParams(NamedTuple):
+    """The inner solver's settings as the kernels read them (``solver.solver_params``: ``SolverOptions`` resolved
+    for a dtype, plus the call's feasibility tolerance)."""
+
+    max_iter: int
+    stage_iter: int
+    """Iteration cap of the later smoothing stages."""
+    check_every: int
+    gtol: float
+    feas: float
+    mu0: float
+    mu_max: float
+    prune_tol: float
+    tr_radius0: float
+    tr_radius_max: float
+    tr_radius_reset: float
+    tr_shrink: float
+    method: int
+    """``solver.METHODS``: 1 trust region, 0 line search."""
+    step_cap: float
+    margin: float
+    """Internal tightening of ``r2``."""
+    warm_omega: float
+    viol_tol: float
+    """A start's solution counts as feasible when its violation is ``<= viol_tol``."""
+    smoothing: np.ndarray
+    """``spec.SMOOTHING``."""
+    pp_smoothing: np.ndarray
+    """``spec.PP_SMOOTHING``."""
+
+
+class MultiOut(NamedTuple):
+    """:func:`multistart`'s results, one row per instance."""
+
+    theta: np.ndarray
+    lam: np.ndarray
+    mu: np.ndarray
+    smooth: np.ndarray
+    """Smoothed ``F`` at the chosen plan."""
+    viol: np.ndarray
+    iters: np.ndarray
+    """Iterations summed over the starts."""
+    conv: np.ndarray
+    stall: np.ndarray
+    capped: np.ndarray
+    """Starts cut by the iteration cap."""
+    pruned: np.ndarray
+    """Starts dropped as duplicates."""
+    feas: np.ndarray
+
+
+def multi_out(M: int, N: int) -> MultiOut:
+    """Zeroed :class:`MultiOut` arrays for ``M`` instances of ``N`` steps."""
+    i, b = np.int64, np.bool_
+    return MultiOut(np.zeros((M, N)), np.zeros((M, N)), np.zeros(M), np.zeros(M), np.zeros(M), np.zeros(M, i),
+                    np.zeros(M, b), np.zeros(M, b), np.zeros(M, i), np.zeros(M, i), np.zeros(M, b))
+
+
+class Scratch(NamedTuple):
+    """Per-row work buffers of the kernels for ``N`` steps (:func:`scratch`)."""
+
+    X: np.ndarray
+    xh: np.ndarray
+    GX: np.ndarray
+    HX: np.ndarray
+    Grev: np.ndarray
+    Hrev: np.ndarray
+    c: np.ndarray
+    cp: np.ndarray
+    W: tuple
+    """The pure-pursuit model's derivative buffers (:func:`_derivs_work`)."""
+    cvec: np.ndarray
+    step: np.ndarray
+    ncv: np.ndarray
+    Lm: np.ndarray
+    Cw: np.ndarray
+    dpiv: np.ndarray
+    craw: np.ndarray
+    sw: np.ndarray
+    cand: np.ndarray
+    best: np.ndarray
+    lam_new: np.ndarray
+    grad: np.ndarray
+    hess: np.ndarray
 
 
 @njit(cache=True, error_model="numpy")
@@ -364,10 +475,20 @@ def _derivs_work(N):
 
 
 @njit(cache=True, error_model="numpy")
-def _derivs(kind, risk, rid, D, q, sm, pps, r2, lam, mu, th, X, grad, hess, GX, HX, Grev, Hrev, c, cp, W, cvec):
-    """``L_A`` of instance ``q`` of ``D``: value, gradient ``grad`` and Hessian ``hess`` at ``th``; constraint values
-    left in ``cvec``."""
+def scratch(N):
+    """:class:`Scratch` buffers for ``N`` steps."""
+    return Scratch(np.empty((N, 2)), np.empty((N, 2)), np.empty((N, 2)), np.empty((N, 2, 2)), np.empty((N, 2)),
+                   np.empty((N, 2, 2)), np.empty((N, 2)), np.empty((N, 2)), _derivs_work(N), np.empty(N), np.empty(N),
+                   np.empty(N), np.empty((N, N)), np.empty((N, N)), np.empty(N), np.empty(N), np.empty(N), np.empty(N),
+                   np.empty(N), np.empty(N), np.empty(N), np.empty((N, N)))
+
+
+@njit(cache=True, error_model="numpy")
+def _derivs(kind, risk, rid, D, q, sm, pps, r2, lam, mu, th, grad, hess, Z):
+    """``L_A`` of instance ``q`` of ``D``: value, gradient ``grad`` and Hessian ``hess`` at ``th``; positions and
+    constraint values left in ``Z.X`` and ``Z.cvec``."""
     N = th.shape[0]
+    X, GX, HX, Grev, Hrev, c, cp, W, cvec = Z.X, Z.GX, Z.HX, Z.Grev, Z.Hrev, Z.c, Z.cp, Z.W, Z.cvec
     x0, a, w = D.x0[q], D.a[q], D.w[q]
     _positions_cs(x0, a, th, X, c, cp)
     alv = 0.0
@@ -574,58 +695,34 @@ def _wrapdist(t1, t2):
 
 
 @njit(cache=True, error_model="numpy")
-def _solve_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, group, opt, out_iters, out_conv,
+def _solve_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, group, max_iter, sp, out_iters, out_conv,
                 out_stall, out_active, out_pruned):
-    """Solve rows ``theta [R, N]`` in place, from multipliers ``lam``, penalties ``mu`` and inner tolerances
-    ``omega`` (updated in place); blocks of ``group`` starts of one instance (pruning); rows already marked
-    ``out_pruned`` are absent starts and are skipped."""
-    max_iter, gtol, feas, mu_max, step_cap, check_every, prune_tol = \
-        int(opt[0]), opt[1], opt[2], opt[4], opt[5], int(opt[6]), opt[7]
+    """Solve rows ``theta [R, N]`` in place (at most ``max_iter`` iterations; settings ``sp``: :class:`SolverParams`),
+    from multipliers ``lam``, penalties ``mu`` and inner tolerances ``omega`` (updated in place); blocks of
+    ``group`` starts of one instance (pruning); rows already marked ``out_pruned`` are absent starts and are
+    skipped."""
+    check_every = sp.check_every
     R, N = theta.shape
     prev_viol = np.full(R, np.inf)
     stall = np.zeros(R, np.int64)
-    method, delta_max, delta_reset, shrink = int(opt[9]), opt[11], opt[12], opt[13]
-    radius = np.full(R, opt[10])
-    X = np.empty((N, 2))
-    xh = np.empty((N, 2))
-    grad = np.empty(N)
-    hess = np.empty((N, N))
-    GX = np.empty((N, 2))
-    HX = np.empty((N, 2, 2))
-    Grev = np.empty((N, 2))
-    Hrev = np.empty((N, 2, 2))
-    c = np.empty((N, 2))
-    cp = np.empty((N, 2))
-    W = _derivs_work(N)
-    cvec = np.empty(N)
-    step = np.empty(N)
-    ncv = np.empty(N)
-    Lm = np.empty((N, N))
-    Cw = np.empty((N, N))
-    dpiv = np.empty(N)
-    craw = np.empty(N)
-    sw = np.empty(N)
-    cand = np.empty(N)
-    best = np.empty(N)
-    lam_new = np.empty(N)
+    radius = np.full(R, sp.tr_radius0)
+    Z = scratch(N)
     for r in range(R):
         out_iters[r] = 0
         out_conv[r] = False
         out_stall[r] = False
         out_active[r] = not out_pruned[r]
     for it in range(-1, max_iter):
-        if it >= 0 and method == 1:
+        if it >= 0 and sp.method == 1:
             if (it + 1) % check_every != 0 and it + 1 < max_iter:
                 continue
             # rows are independent between checks: each runs the iterations since the last check at once
             n_it = (it + 1) - ((it + 1 - 1) // check_every) * check_every if (it + 1) % check_every else check_every
-            _tr_iterate_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, prev_viol, stall, radius, gtol, feas, mu_max, delta_max, delta_reset,
-                             shrink, n_it, out_iters, out_conv, out_stall, out_active, X, xh, grad, hess, GX, HX, Grev, Hrev,
-                             c, cp, W, cvec, step, ncv, Lm, Cw, dpiv, craw, sw, cand, best, lam_new)
+            _tr_iterate_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, prev_viol, stall, radius,
+                             sp, n_it, out_iters, out_conv, out_stall, out_active, Z)
         elif it >= 0:
-            _iterate_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, prev_viol, stall, gtol, feas, mu_max, step_cap, out_iters, out_conv, out_stall,
-                          out_active, X, xh, grad, hess, GX, HX, Grev, Hrev, c, cp, W, cvec, step, ncv, Lm, Cw,
-                          dpiv, craw, sw, cand, best, lam_new)
+            _iterate_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, prev_viol, stall, sp, out_iters,
+                          out_conv, out_stall, out_active, Z)
             if (it + 1) % check_every != 0 and it + 1 < max_iter:
                 continue
         if group > 1:
@@ -635,7 +732,7 @@ def _solve_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, g
                     if not out_active[g0 + k]:
                         continue
                     for k2 in range(k):
-                        if not out_pruned[g0 + k2] and _wrapdist(theta[g0 + k], theta[g0 + k2]) < prune_tol:
+                        if not out_pruned[g0 + k2] and _wrapdist(theta[g0 + k], theta[g0 + k2]) < sp.prune_tol:
                             drop[k] = True
                             break
                 for k in range(group):
@@ -681,11 +778,13 @@ def _al_outer_row(r, cvec, lm, lam_new, mu, omega, prev_viol, stall, gtol, feas,
 
 
 @njit(cache=True, error_model="numpy")
-def _iterate_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, prev_viol, stall, gtol, feas, mu_max, step_cap, out_iters, out_conv, out_stall,
-                  out_active, X, xh, grad, hess, GX, HX, Grev, Hrev, c, cp, W, cvec, step, ncv, Lm, Cw,
-                  dpiv, craw, sw, cand, best, lam_new):
-    """One iteration of every active row (see ``learngame.experts.solver._iteration``)."""
+def _iterate_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, prev_viol, stall, sp, out_iters,
+                  out_conv, out_stall, out_active, Z):
+    """One line-search iteration of every active row (see ``learngame.experts.solver._iteration``)."""
     R, N = theta.shape
+    gtol, feas, mu_max, step_cap = sp.gtol, sp.feas, sp.mu_max, sp.step_cap
+    X, xh, grad, hess, step, ncv, Lm, Cw = Z.X, Z.xh, Z.grad, Z.hess, Z.step, Z.ncv, Z.Lm, Z.Cw
+    dpiv, craw, sw, cand, best, lam_new, cvec = Z.dpiv, Z.craw, Z.sw, Z.cand, Z.best, Z.lam_new, Z.cvec
     n_alpha = _ALPHAS.shape[0]
     n_cand = n_alpha + _NCS.shape[0]
     for r in range(R):
@@ -694,8 +793,7 @@ def _iterate_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega,
         q = inst[r]
         th = theta[r]
         lm = lam[r]
-        L0 = _derivs(kind, risk, rid, D, q, sm[r], pps[r], r2t[q], lm, mu[r], th, X, grad, hess, GX, HX, Grev, Hrev,
-                     c, cp, W, cvec)
+        L0 = _derivs(kind, risk, rid, D, q, sm[r], pps[r], r2t[q], lm, mu[r], th, grad, hess, Z)
         sc = 1.0 + abs(L0)
         gmax = 0.0
         for j in range(N):
@@ -752,16 +850,19 @@ def _iterate_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega,
         out_active[r] = not done
 
 
-TR_ETA, TR_LOW, TR_HIGH, TR_MIN, TR_FMIN = 0.05, 0.25, 0.75, 1e-9, 0.0625  # = solver._TR
+TR_ETA, TR_LOW, TR_HIGH, TR_MIN, TR_FMIN = TR  # spec.TR, as plain floats for numba
 
 
 @njit(cache=True, error_model="numpy")
-def _tr_iterate_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, prev_viol, stall, radius, gtol, feas, mu_max, delta_max, delta_reset, shrink, n_it, out_iters,
-                     out_conv, out_stall, out_active, X, xh, grad, hess, GX, HX, Grev, Hrev, c, cp, W, cvec, step,
-                     ncv, Lm, Cw, dpiv, craw, sw, cand, best, lam_new):
+def _tr_iterate_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, prev_viol, stall, radius, sp, n_it,
+                     out_iters, out_conv, out_stall, out_active, Z):
     """``n_it`` trust-region iterations of every active row (``learngame.experts.solver._tr_iteration``); a
     rejected step leaves the point and multipliers unchanged, so its derivatives are reused."""
     R, N = theta.shape
+    gtol, feas, mu_max, delta_max, delta_reset, shrink = (sp.gtol, sp.feas, sp.mu_max, sp.tr_radius_max,
+                                                          sp.tr_radius_reset, sp.tr_shrink)
+    X, xh, grad, hess, cvec, step, ncv, Lm, Cw = Z.X, Z.xh, Z.grad, Z.hess, Z.cvec, Z.step, Z.ncv, Z.Lm, Z.Cw
+    dpiv, craw, sw, cand, best, lam_new = Z.dpiv, Z.craw, Z.sw, Z.cand, Z.best, Z.lam_new
     for r in range(R):
         q = inst[r]
         th = theta[r]
@@ -772,8 +873,7 @@ def _tr_iterate_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, ome
             if not out_active[r]:
                 break
             if not fresh:
-                L0 = _derivs(kind, risk, rid, D, q, sm[r], pps[r], r2t[q], lm, mu[r], th, X, grad, hess, GX, HX,
-                             Grev, Hrev, c, cp, W, cvec)
+                L0 = _derivs(kind, risk, rid, D, q, sm[r], pps[r], r2t[q], lm, mu[r], th, grad, hess, Z)
                 for i in range(N):
                     for j in range(i):
                         h = 0.5 * (hess[i, j] + hess[j, i])
@@ -902,35 +1002,22 @@ def derivs_rows(kind, risk, rid, D, sm, pps, r2, lam, mu, theta, out_L, out_grad
     """``L_A``, its heading gradient and Hessian, and the modified Newton step / negative-curvature direction
     of every row (for tests against the torch solver)."""
     R, N = theta.shape
-    X = np.empty((N, 2))
-    GX = np.empty((N, 2))
-    HX = np.empty((N, 2, 2))
-    Grev = np.empty((N, 2))
-    Hrev = np.empty((N, 2, 2))
-    c = np.empty((N, 2))
-    cp = np.empty((N, 2))
-    W = _derivs_work(N)
-    cvec = np.empty(N)
-    Lm = np.empty((N, N))
-    Cw = np.empty((N, N))
-    d = np.empty(N)
-    craw = np.empty(N)
-    s = np.empty(N)
+    Z = scratch(N)
     for r in range(R):
-        out_L[r] = _derivs(kind, risk, rid, D, r, sm[r], pps[r], r2[r], lam[r], mu[r], theta[r], X, out_grad[r],
-                           out_hess[r], GX, HX, Grev, Hrev, c, cp, W, cvec)
-        _modified_newton(out_grad[r], out_hess[r], out_step[r], out_ncv[r], Lm, d, craw, s, Cw)
+        out_L[r] = _derivs(kind, risk, rid, D, r, sm[r], pps[r], r2[r], lam[r], mu[r], theta[r], out_grad[r],
+                           out_hess[r], Z)
+        _modified_newton(out_grad[r], out_hess[r], out_step[r], out_ncv[r], Z.Lm, Z.dpiv, Z.craw, Z.sw, Z.Cw)
 
 
 @njit(cache=True, error_model="numpy")
-def multistart(kind, risk, rid, idx, D, margin, starts, mask, lam0, mu0, warm_omega, viol_tol, opt, SMOOTH_STAGES,
-               PP_STAGES, out_theta, out_lam, out_mu, out_smooth, out_viol, out_iters, out_conv, out_stall, out_capped,
-               out_pruned, out_feas):
-    """``learngame.experts.solver.solve_multistart`` for the instances ``idx`` (rows of the data arrays):
-    ``starts [M, K, N]`` with ``mask [M, K]`` (absent starts), warm ``lam0 [M, N]`` / ``mu0 [M]`` for the first
-    start (``mu0 <= 0``: cold; the other starts are always cold); the smoothing continuation, then per instance the best feasible start by the EXACT objective.
-    ``SMOOTH_STAGES, PP_STAGES``: the smoothing schedule (``solver.SMOOTHING``, ``solver.PP_SMOOTHING``).
-    Results go to the ``out_*`` arrays (one row per instance)."""
+def multistart(kind, risk, rid, idx, D, starts, mask, lam0, mu0, sp, out):
+    """``learngame.experts.solver.solve_multistart`` for the instances ``idx`` (rows of ``D``): ``starts [M, K, N]``
+    with ``mask [M, K]`` (absent starts), warm ``lam0 [M, N]`` / ``mu0 [M]`` for the first start (``mu0 <= 0``:
+    cold; the other starts are always cold); the smoothing continuation (``sp.smoothing``, ``sp.pp_smoothing``),
+    then per instance the best feasible start by the EXACT objective. Results go to ``out`` (:class:`MultiOut`,
+    one row per instance)."""
+    SMOOTH_STAGES, PP_STAGES, margin, warm_omega, viol_tol = sp.smoothing, sp.pp_smoothing, sp.margin, \
+        sp.warm_omega, sp.viol_tol
     M, K, N = starts.shape
     R = M * K
     inst = np.empty(R, np.int64)
@@ -942,14 +1029,14 @@ def multistart(kind, risk, rid, idx, D, margin, starts, mask, lam0, mu0, warm_om
     dec = kind == DECEPTIVE
     pps = np.full(R, PP_STAGES[0] if dec else 0.0)
     pruned = np.zeros(R, np.bool_)
-    gtol = opt[1]
+    gtol = sp.gtol
     for m in range(M):
         for k in range(K):
             warm = mu0[m] > 0 and k == 0  # the warm plan; the other starts are new and start cold
             r = m * K + k
             inst[r] = idx[m]
             pruned[r] = not mask[m, k]
-            mu[r] = mu0[m] if warm else opt[3]
+            mu[r] = mu0[m] if warm else sp.mu0
             omega[r] = max(warm_omega if warm else 1e-2, gtol)
             for j in range(N):
                 theta[r, j] = starts[m, k, j]
@@ -959,11 +1046,9 @@ def multistart(kind, risk, rid, idx, D, margin, starts, mask, lam0, mu0, warm_om
     conv = np.zeros(R, np.bool_)
     stall = np.zeros(R, np.bool_)
     active = np.zeros(R, np.bool_)
-    _solve_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, K, opt, iters, conv, stall, active,
-                pruned)
+    _solve_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, K, sp.max_iter, sp, iters, conv, stall,
+                active, pruned)
     exact, smv, viol, kink, chase = np.empty(R), np.empty(R), np.empty(R), np.empty(R), np.empty(R)
-    opt2 = opt.copy()
-    opt2[0] = opt[8]
     for stage in range(1, SMOOTH_STAGES.shape[0]):
         _evaluate_rows(kind, risk, rid, inst, D, sm, pps, theta, exact, smv, viol, kink, chase)
         near = np.zeros(R, np.bool_)
@@ -992,8 +1077,8 @@ def multistart(kind, risk, rid, idx, D, margin, starts, mask, lam0, mu0, warm_om
                 lam_s[i, j] = lam[r, j]
         it_s, cv_s, st_s, ac_s, pr_s = np.zeros(n, np.int64), np.zeros(n, np.bool_), np.zeros(n, np.bool_), \
             np.zeros(n, np.bool_), np.zeros(n, np.bool_)
-        _solve_rows(kind, risk, rid, inst_s, D, sm_s, pp_s, r2t, th_s, lam_s, mu_s, om_s, 1, opt2, it_s, cv_s, st_s,
-                    ac_s, pr_s)
+        _solve_rows(kind, risk, rid, inst_s, D, sm_s, pp_s, r2t, th_s, lam_s, mu_s, om_s, 1, sp.stage_iter, sp, it_s, cv_s,
+                    st_s, ac_s, pr_s)
         for i in range(n):
             r = sel[i]
             sm[r], pps[r], mu[r] = sm_s[i], pp_s[i], mu_s[i]
@@ -1024,8 +1109,8 @@ def multistart(kind, risk, rid, idx, D, margin, starts, mask, lam0, mu0, warm_om
         pick = best if feas else best_v
         r = m * K + pick
         for j in range(N):
-            out_theta[m, j] = theta[r, j]
-            out_lam[m, j] = lam[r, j]
-        out_mu[m], out_smooth[m], out_viol[m] = mu[r], smv[r], max(viol[r], 0.0)
-        out_iters[m], out_conv[m], out_stall[m] = it_sum, conv[r], stall[r]
-        out_capped[m], out_pruned[m], out_feas[m] = cap, npr, feas
+            out.theta[m, j] = theta[r, j]
+            out.lam[m, j] = lam[r, j]
+        out.mu[m], out.smooth[m], out.viol[m] = mu[r], smv[r], max(viol[r], 0.0)
+        out.iters[m], out.conv[m], out.stall[m] = it_sum, conv[r], stall[r]
+        out.capped[m], out.pruned[m], out.feas[m] = cap, npr, feas

@@ -24,16 +24,8 @@ from tensordict import TensorDict
 from torch import Tensor
 
 from learngame.experts.problems import HorizonProblem, PursuerModel, capture_payoff, risk_matrices
-from learngame.experts.solver import (
-    PP_SMOOTHING,
-    SMOOTHING,
-    SolveResult,
-    SolverOptions,
-    _opt_vector,
-    numba_rows,
-    solve_multistart,
-    use_numba,
-)
+from learngame.experts.solver import SolveResult, SolverOptions, numba_rows, solve_multistart, solver_params, use_numba
+from learngame.experts.spec import LEAN_CLEARANCE, GameFields, scatter_offsets
 from learngame.game.dynamics import (
     heading_to_velocity,
     nominal_obstacle,
@@ -44,56 +36,20 @@ from learngame.game.dynamics import (
 
 
 @dataclass
-class GSOptions:
-    """Options of the game solvers."""
+class GSOptions(GameFields):
+    """Options of the game solvers: the game's settings (:class:`~learngame.experts.spec.GameFields`) and how the
+    loop searches."""
 
-    N: int = 10
-    """Horizon length (samples)."""
-    tol: float = 5e-3
-    """Gauss-Seidel convergence threshold on both players' velocity sequences (paper: 5e-3)."""
-    max_sweeps: int = 20
-    """Iteration cap of the Gauss-Seidel loop."""
-    n_starts: int = 5
-    """Extra starts (constant-heading fans) per single optimisation at the first sweep."""
-    margin: float = 0.0
-    """Extra clearance added to ``r_o`` in every sample constraint."""
-    safe_segments: bool = False
-    """Enlarge the sample constraint so that the straight segments between samples stay clear too
-    (safe under the ``continuous`` referee against the modelled obstacle): ``r^2 = r_o^2 + (L/2)^2``
-    with ``L = (s + |rho_model|) dt`` the longest possible relative displacement in one step."""
-    relevance: str = "logistic"
-    risk_time: str = "absolute"
-    """Time in the sensitivity ``S_g = 2 t (x_p - x_w)``: ``absolute`` = ``t_k + i dt`` since ``t_0`` (the obstacle
-    is never observed, so uncertainty grows from the start); ``horizon`` = ``i dt`` (sensitivity restarted at
-    every RHC step) -- an alternative reading of Sec. 5.1, for experiments."""
-    viol_tol: float = 1e-6
-    """A plan counts as feasible when its largest sample violation is ``<= viol_tol``."""
     cold_fans: str = "auto"
     """First-sweep starts of a decision with a warm start: ``always`` the full fans (plus the warm plan), or
     ``auto``: the warm plan (plus the zig-zag start for the pursuer), the fans on both sides only where the
-    warm plan passes the obstacle within :data:`LEAN_CLEARANCE`, and the full fans again for the rows whose
-    warm solve ends poorly (infeasible, or not a certified KKT point). Cold decisions always get the fans."""
-    risk_starts: int = 8
-    """Scattered starts (:func:`scatter_starts`) added to the pursuer's first-sweep fans where his risk is on (``Q
-    != 0``) and the model obstacle is within the horizon's reach: the risk near the rim makes the problem
-    rugged (back-and-forth 'hover' plans in many sign patterns), which the constant-heading fans do not
-    sample. Measured on held-out near-obstacle P_r problems against the best of SLSQP and IPOPT from the same
-    starts: 95-98% within 1e-3 without them, 100% with 8 (N = 5 and 10, Cartesian and polar)."""
+    warm plan passes the obstacle within :data:`~learngame.experts.spec.LEAN_CLEARANCE`, and the full fans again
+    for the rows whose warm solve ends poorly (infeasible, or not a certified KKT point). Cold decisions always
+    get the fans."""
     select: str = "best"
-    """Which visited iterate a decision returns: ``best`` by the game's own value (:func:`solve_game`), or
-    ``last`` -- Algorithm 1 read literally (``u^k <- [u^1]_{j-1}``), whose answer on a 2-cycle or at the sweep
-    cap depends on the parity of ``max_sweeps``."""
-    tie_tol: float = 1e-6
-    """``select: best``: game values within ``tie_tol (1 + |v|)`` of the best visited one count as equal, and the
-    tie goes to the plan pair that is closer on average over the horizon (pursuer; farther for the evader),
-    then to the later sweep. Exact ties are common: once the evader's reachable disc lies inside the
-    pursuer's, Gauss-Seidel 2-cycles between landing on her flee endpoint and landing behind her, both worth
-    ``J = |x_p - x_e| + 2 v_c N dt``; without a tie-break the choice fell to rounding noise (issue 22)."""
-    objective: str = "paper"
-    """The players' RHC payoff in Pursuer_Game / Evader_Game: ``paper`` (``J = |x_p^{k+N} - x_e^{k+N}|``, Sec. 5.1)
-    or ``capture`` (:func:`learngame.experts.problems.capture_payoff` of the two planned paths: a soft count of
-    the not-yet-captured samples plus the distance to go, so that capturing early beats arriving at step N).
-    E_d keeps the paper's payoff."""
+    """Which visited iterate a decision returns: ``best`` by the game's own value (:func:`solve_game`; ties by
+    ``tie_tol``), or ``last`` -- Algorithm 1 read literally (``u^k <- [u^1]_{j-1}``), whose answer on a 2-cycle or
+    at the sweep cap depends on the parity of ``max_sweeps``."""
     capture_softness: float = 0.05
     """``objective: capture``: width ``s`` of the soft capture indicator ``sigmoid((|x_p - x_e| - eps) / s)``."""
     solver: SolverOptions | None = None
@@ -142,24 +98,8 @@ def fan_starts(base: Tensor, K: int, spread: float, N: int) -> Tensor:
     return (base.unsqueeze(-1) + offs).unsqueeze(-1) + ripple
 
 
-def _primes(n: int) -> list[int]:
-    out, k = [], 2
-    while len(out) < n:
-        if all(k % p for p in out if p * p <= k):
-            out.append(k)
-        k += 1
-    return out
-
-
-def scatter_offsets(K: int, N: int) -> list[list[float]]:
-    """``K`` heading-offset sequences ``[K][N]`` spread over ``[-pi, pi)^N``: the Weyl sequence
-    ``2 pi frac(1/2 + k sqrt(p_j)) - pi`` (``p_j`` the j-th prime), deterministic and the same in every backend."""
-    alpha = [math.sqrt(p) % 1.0 for p in _primes(N)]
-    return [[2 * math.pi * ((0.5 + k * a) % 1.0) - math.pi for a in alpha] for k in range(1, K + 1)]
-
-
 def scatter_starts(base: Tensor, K: int, N: int) -> Tensor:
-    """``[B, K, N]``: ``base [B]`` plus :func:`scatter_offsets` (see ``GSOptions.risk_starts``)."""
+    """``[B, K, N]``: ``base [B]`` plus :func:`~learngame.experts.spec.scatter_offsets` (``risk_starts``)."""
     off = torch.tensor(scatter_offsets(K, N), dtype=base.dtype, device=base.device).reshape(K, N)
     return base[:, None, None] + off
 
@@ -327,10 +267,6 @@ def segment_violation(x0: Tensor, X: Tensor, w0: Tensor, w: Tensor, r_o: Tensor)
     tau = tau.clamp(0.0, 1.0)
     dmin = torch.linalg.vector_norm(d0 + tau.unsqueeze(-1) * dd, dim=-1).amin(-1)
     return (r_o - dmin).clamp_min(0.0)
-
-
-LEAN_CLEARANCE = 0.25
-"""A plan "leans on" the obstacle when a sample passes within this distance of the circle (``cold_fans``)."""
 
 
 def _first_starts(prob: HorizonProblem, warm: Tensor, has_warm: Tensor, base: Tensor, n_starts: int, spread: float,
@@ -555,7 +491,6 @@ def _solve_game_numba(info: TensorDict, opts: GSOptions, sopts: SolverOptions, p
 
     B, N = info["x_p"].shape[0], opts.N
     dev, dt_ = info["x_p"].device, info["x_p"].dtype
-    gtol, feas = sopts.resolved(dt_)
     # fresh target / path arrays: the compiled loop writes the opponent's plans into them
     dp = numba_rows(prob_p)._replace(tgt=np.zeros((B, 2)), path=np.zeros((B, N, 2)))
     de = numba_rows(prob_e)._replace(tgt=np.zeros((B, 2)), path=np.zeros((B, N, 2)))
@@ -563,15 +498,14 @@ def _solve_game_numba(info: TensorDict, opts: GSOptions, sopts: SolverOptions, p
     nanw = np.full((B, N), np.nan)
     wp = nanw if warm_p is None else f64(warm_p)
     we = nanw if warm_e is None else f64(warm_e)
-    out = (np.zeros((B, N)), np.zeros((B, N)), np.zeros(B, np.bool_), np.zeros(B, np.int64), np.zeros(B, np.bool_),
-           np.zeros(B, np.int64), np.zeros(B), np.zeros(B, np.bool_), np.zeros(B, np.bool_), np.zeros(B, np.int64),
-           np.zeros(B, np.bool_), np.zeros(B, np.bool_))
-    opt = _opt_vector(sopts, gtol, feas)
+    gp = cg.GameParams(n_starts=int(opts.n_starts),
+                       scatter=np.array(scatter_offsets(opts.risk_starts, N)).reshape(opts.risk_starts, N),
+                       tol=float(opts.tol), max_sweeps=int(opts.max_sweeps), cold_always=opts.cold_fans == "always",
+                       select_last=opts.select == "last", tie_tol=float(opts.tie_tol))
+    out = cg.game_out(B, N)
     cg.solve_game(pursuer_deciding, bool(prob_p.spec.risk), ck.RELEVANCE_CODES[prob_p.relevance_name], dp, de,
-                  f64(info["u_c"]), f64(info["v_c"]), wp, warm_p is not None, we, opts.n_starts,
-                  np.array(scatter_offsets(opts.risk_starts, N)).reshape(opts.risk_starts, N), opts.tol,
-                  opts.max_sweeps, opts.viol_tol, opts.cold_fans == "always", opts.select == "last", opts.tie_tol,
-                  sopts.resolved_margin(dt_), sopts.warm_omega, opt, np.array(SMOOTHING), np.array(PP_SMOOTHING), *out)
+                  f64(info["u_c"]), f64(info["v_c"]), wp, warm_p is not None, we, gp,
+                  solver_params(sopts, dt_, opts.viol_tol), out)
     th_p, th_e, conv, sweeps, cyc, best, value, feasible, stal, capped, kkt, tied = (torch.from_numpy(x).to(dev)
                                                                                        for x in out)
     th_p, th_e, value = th_p.to(dt_), th_e.to(dt_), value.to(dt_)

@@ -5,19 +5,21 @@ minimise the Powell-Hestenes-Rockafellar augmented Lagrangian
 
     L_A(theta; lam, mu) = F(theta) + 1/(2 mu) sum_i [max(0, lam_i + mu c_i)^2 - lam_i^2]
 
-by Newton's method on the exact ``N x N`` Hessian, globalised by a trust region (``SolverOptions.method``,
-default ``trust_region``, :func:`_tr_iteration`): Steihaug-Toint truncated CG for the step
-(:func:`learngame.experts.linalg.steihaug`), ONE trial point per iteration accepted by the ratio test, the
-radius adapted from the ratio; the Gill-Murray-Wright modified Cholesky pivots certify that no negative
-curvature is left at a point that meets the inner tolerance and give the direction that leaves a saddle.
-(``line_search``, :func:`_iteration`, the earlier scheme: modified-Cholesky steps with an Armijo line search
-over one batched ladder of 10 candidates. Profiled on the numba backend at B = 1024, 54% of its iterations
-had negative curvature, where all 10 candidates are evaluated: ~6.3 trial points per iteration, half of the
-time. The trust region needs ~15% more iterations on P_r and ~1 trial point each.) Inner solves are
-inexact (tolerance 1e-2 -> ``gtol``), the multiplier update first-order, ``lam <- max(0, lam + mu c)``
-(penalty ``mu`` x10 when the violation does not drop 4x).
+by Newton's method on the exact ``N x N`` Hessian, globalised by a trust region (:func:`_tr_iteration`):
+Steihaug-Toint truncated CG for the step (:func:`learngame.experts.linalg.steihaug`), ONE trial point per
+iteration accepted by the ratio test, the radius adapted from the ratio; the Gill-Murray-Wright modified
+Cholesky pivots certify that no negative curvature is left at a point that meets the inner tolerance and give
+the direction that leaves a saddle. ``method: line_search`` (:func:`_iteration`) is the earlier scheme:
+modified-Cholesky steps with an Armijo line search over one batched ladder of 10 candidates. It is kept as
+an independent second globalisation because neither dominates: on 150 held-out instances per inner game and
+N (5, 10; the expert's starts; ``python benchmarks/bench_rhc.py --sections methods --methods 150``) the
+trust region was worse by > 1e-3 on 3 of the 300 E_d ones (and the line search 1.1x faster at N = 5), the
+line search worse on 1 P_r polar and 1 E_d instance (by 4.8%), both feasible everywhere, and the line search
+1.0-1.9x slower on the other games (too few discordant instances for a significant quality difference).
+Inner solves are inexact (tolerance 1e-2 -> ``gtol``), the multiplier update first-order,
+``lam <- max(0, lam + mu c)`` (penalty ``mu`` x10 when the violation does not drop 4x).
 
-Fixed shapes. One iteration (:func:`_iteration`) is a pure function of tensors: every instance is updated
+Fixed shapes. One iteration (:func:`_tr_iteration`) is a pure function of tensors: every instance is updated
 with masks, finished instances are frozen, nothing synchronises with the host and nothing depends on the
 data's values for its shape. It is therefore compiled once per problem kind (``torch.compile``: one
 vectorised C++ loop nest on a CPU, fused kernels on a GPU; ``SolverOptions.compile``) and otherwise runs
@@ -29,8 +31,8 @@ Stopping (per instance, recorded honestly in :class:`SolveResult`):
 
 - ``converged``: KKT -- stationarity of ``L_A`` (= of the Lagrangian at the updated multipliers) to ``gtol``,
   feasibility to ``feas_tol``, complementarity -- at a point with no negative curvature left;
-- ``stalled``: feasible and complementary but no further descent (failed line search, or three steps in a row
-  gaining < 1e-7 relative): a non-smooth kink of the payoff (the norm at 0, the pure-pursuit direction), not
+- ``stalled``: feasible and complementary but no further descent (the trust radius collapsed or the line search
+  failed, or three steps in a row gaining < 1e-7 relative): a non-smooth kink of the payoff (the norm at 0, the pure-pursuit direction), not
   a certified stationary point;
 - ``capped``: still running at ``max_iter``.
 
@@ -56,15 +58,10 @@ from torch import Tensor
 
 from learngame.experts.linalg import modified_newton, steihaug
 from learngame.experts.problems import HorizonProblem, ProblemSpec, constraints, derivs, positions, value
+from learngame.experts.spec import LINE_SEARCH, PP_SMOOTHING, SMOOTHING, TR
 
-_ALPHAS = (1.0, 0.5, 0.25, 0.1, 0.03, 0.01, 1e-3)
-_NC = (0.5, 0.15, 0.05)
-_METHODS = {"line_search": 0, "trust_region": 1}
-_TR = (0.05, 0.25, 0.75, 1e-9, 0.0625)
-"""Trust region ``(eta, low, high, r_min, f_min)``: accept a step at ``rho >= eta``; below ``rho = low`` shrink the
-radius to ``f |p|``, ``f`` the minimiser of the quadratic through ``L_A(0)``, the slope and ``L_A(p)``, clamped to
-``[f_min, SolverOptions.tr_shrink]``; double it above ``high`` on the boundary; a radius below ``r_min`` with no
-acceptable step is a stall (= ``cpu_kernels.TR_ETA, TR_LOW, TR_HIGH, TR_MIN, TR_FMIN``)."""
+METHODS = {"line_search": 0, "trust_region": 1}
+"""``SolverOptions.method`` -> the code the numba kernels read."""
 
 
 @dataclass
@@ -83,7 +80,7 @@ class SolverOptions:
     stage_iter: int = 20
     """Iteration cap of each later smoothing stage (warm, near a kink)."""
     step_cap: float = 1.0
-    """Largest heading change per Newton step (radians, infinity norm)."""
+    """``method: line_search``: largest heading change per Newton step (radians, infinity norm)."""
     margin: float | None = None
     """Internal tightening of ``r2`` (default 1e-7 in float64, 1e-5 in float32): a run stopped by ``max_iter``
     with a small internal violation is still feasible for the original constraint."""
@@ -215,7 +212,7 @@ def _al_terms(T: dict[str, Tensor], X: Tensor, lam: Tensor, mu: Tensor, r2: Tens
 
 
 def _al_value(spec: ProblemSpec, T: dict[str, Tensor], theta: Tensor, lam: Tensor, mu: Tensor, r2: Tensor) -> Tensor:
-    """``L_A`` at candidate headings ``theta [M, K, N]`` (line search)."""
+    """``L_A`` at candidate headings ``theta [M, K, N]`` (line search; the trust region's trial points: ``K = 1``)."""
     F = value(spec, T, theta)
     c = constraints(T, positions(T, theta), r2)
     y = torch.clamp(lam.unsqueeze(1) + mu[:, None, None] * c, min=0.0)
@@ -239,8 +236,8 @@ def _iteration(
     big = step.abs().amax(-1, keepdim=True)
     step = step * torch.clamp(step_cap / big.clamp_min(1e-30), max=1.0)
     # One batched line search: the Newton ladder and the negative-curvature moves.
-    alphas = torch.tensor(_ALPHAS, dtype=theta.dtype, device=theta.device)
-    ncs = torch.tensor(_NC, dtype=theta.dtype, device=theta.device)
+    alphas = torch.tensor(LINE_SEARCH.alphas, dtype=theta.dtype, device=theta.device)
+    ncs = torch.tensor(LINE_SEARCH.nc, dtype=theta.dtype, device=theta.device)
     dirs = torch.cat([alphas[None, :, None] * step.unsqueeze(1),
                       0.1 * step.unsqueeze(1) + (ncs * step_cap)[None, :, None] * ncv.unsqueeze(1)], 1)
     Lc = _al_value(spec, T, theta.unsqueeze(1) + dirs, lam, mu, r2)
@@ -248,11 +245,11 @@ def _iteration(
     L0c = L0.unsqueeze(1)
     has_nc = (ncv != 0).any(-1)
     ok = (Lc <= L0c + 1e-4 * slope) & (Lc < L0c) & torch.isfinite(Lc)
-    allow = torch.cat([torch.ones_like(ok[:, : len(_ALPHAS)]), has_nc.unsqueeze(1).expand(-1, len(_NC))], 1)
+    allow = torch.cat([torch.ones_like(ok[:, : len(LINE_SEARCH.alphas)]), has_nc.unsqueeze(1).expand(-1, len(LINE_SEARCH.nc))], 1)
     ok = ok & allow
     # Backtracking: the longest Newton step on the ladder that satisfies Armijo; with negative curvature
     # present, the best of every acceptable candidate (ladder and curvature moves).
-    n_a = len(_ALPHAS)
+    n_a = len(LINE_SEARCH.alphas)
     first = torch.argmax(ok[:, :n_a].to(torch.int8), -1)
     score = torch.where(ok, Lc, torch.full_like(Lc, float("inf")))
     pick = torch.where(has_nc, score.argmin(-1), first)
@@ -326,7 +323,7 @@ def _tr_iteration(
     spec: ProblemSpec, T: dict[str, Tensor], r2: Tensor, S: dict[str, Tensor],
     gtol: float, feas: float, radius_max: float, mu_max: float, radius_reset: float, shrink: float = 0.25,
 ) -> dict[str, Tensor]:
-    """One AL/trust-region Newton iteration of every row (``SolverOptions.method = "trust_region"``).
+    """One AL/trust-region Newton iteration of every row; rows with ``S["active"]`` False are left unchanged.
 
     The step minimises the exact quadratic model of ``L_A`` in the ball ``|p|_2 <= radius`` by Steihaug-Toint
     CG (:func:`learngame.experts.linalg.steihaug`); ONE trial point, accepted by the ratio test
@@ -334,9 +331,9 @@ def _tr_iteration(
     point that meets the inner tolerance, the modified Cholesky pivots certify that no negative curvature is
     left; at a saddle the trial point is the CG step or ``radius`` along the negative-curvature direction,
     whichever the model prefers. Stopping and multiplier
-    rules are those of :func:`_iteration`; a point meeting the inner tolerance updates the multipliers
-    without a trial step."""
-    eta, low, high, rmin, fmin = _TR
+    rules: :func:`_al_outer`; a point meeting the inner tolerance updates the multipliers without a trial
+    step."""
+    eta, low, high, rmin, fmin = TR
     theta, lam, mu, omega, stall, delta = S["theta"], S["lam"], S["mu"], S["omega"], S["stall"], S["radius"]
     X = positions(T, theta)
     alv, GXa, HXa, c = _al_terms(T, X, lam, mu, r2)
@@ -499,21 +496,6 @@ def solve(
                        S["active"], S["pruned"], S["mu"])
 
 
-SMOOTHING = (1e-2, 1e-3, 1e-5)
-"""Continuation of the payoff-norm smoothing ``delta``: every row is solved with the first value; rows whose
-norm argument ends below ``100 delta_next`` (near the kink at 0, e.g. a reachable target) are re-solved,
-warm, with the next. Elsewhere the smoothing error ``~delta^2 / (2 |d|)`` is already negligible. Starting
-at 1e-2 matters where the target is reachable: the optimum then lies on the kink's manifold, which Newton
-follows well only when it is smooth on the scale of a step (at 1e-3 from the outset P_r took 60-150
-iterations on such instances)."""
-
-PP_SMOOTHING = (1e-3, 1e-4, 1e-5)
-"""The same continuation for the pure-pursuit model's direction ``d / sqrt(|d|^2 + delta_pp^2)`` (E_d): the
-model pursuer's path has a kink where he reaches the evader inside the horizon. Measured on 100 held-out E_d
-instances (N = 10) against the best of the numpy-SLSQP and IPOPT peers: no smoothing 86% within 1e-3,
-(1e-2, 1e-4) 96%, (1e-3, 1e-4, 1e-5) 100%."""
-
-
 def solve_smoothed(
     prob: HorizonProblem, theta0: Tensor, opts: SolverOptions | None = None, lam0: Tensor | None = None,
     group: int = 1, mu0: Tensor | None = None, skip: Tensor | None = None,
@@ -651,37 +633,35 @@ def _multistart_numba(
 
     M, K, N = starts.shape
     out_dtype, dev = starts.dtype, starts.device
-    gtol, feas = opts.resolved(out_dtype)
     spec = prob.spec
     data = numba_rows(prob)
     mask = np.ones((M, K), np.bool_) if start_mask is None else np.ascontiguousarray(start_mask.cpu().numpy())
     warm = lam0 is not None
     lam = _np(lam0, (M, N)) if warm else np.zeros((M, N))
     mu = (np.full(M, opts.mu0) if mu0 is None else _np(mu0, (M,))) if warm else np.zeros(M)
-    out = _numba_out(M, N)
-    ck.multistart(ck.KIND_CODES[spec.kind], bool(spec.risk), ck.RELEVANCE_CODES[spec.relevance_name],
-                  np.arange(M), data, opts.resolved_margin(out_dtype),
-                  np.ascontiguousarray(starts.detach().to(torch.float64).numpy()), mask, lam, mu, opts.warm_omega,
-                  viol_tol, _opt_vector(opts, gtol, feas), np.array(SMOOTHING), np.array(PP_SMOOTHING), *out)
+    out = ck.multi_out(M, N)
+    ck.multistart(ck.KIND_CODES[spec.kind], bool(spec.risk), ck.RELEVANCE_CODES[spec.relevance_name], np.arange(M),
+                  data, np.ascontiguousarray(starts.detach().to(torch.float64).numpy()), mask, lam, mu,
+                  solver_params(opts, out_dtype, viol_tol), out)
     return _numba_result(out, out_dtype, dev)
 
 
-def _opt_vector(opts: SolverOptions, gtol: float, feas: float) -> np.ndarray:
-    return np.array([opts.max_iter, gtol, feas, opts.mu0, opts.mu_max, opts.step_cap, opts.check_every,
-                     opts.prune_tol, min(opts.max_iter, opts.stage_iter), _METHODS[opts.method], opts.tr_radius0,
-                     opts.tr_radius_max, opts.tr_radius_reset, opts.tr_shrink], dtype=np.float64)
+def solver_params(opts: SolverOptions, dtype: torch.dtype, viol_tol: float):
+    """``opts`` resolved for ``dtype`` as the numba kernels read them (``cpu_kernels.SolverParams``)."""
+    from learngame.experts.cpu_kernels import SolverParams
+
+    gtol, feas = opts.resolved(dtype)
+    return SolverParams(
+        max_iter=int(opts.max_iter), stage_iter=int(min(opts.max_iter, opts.stage_iter)),
+        check_every=int(opts.check_every), gtol=float(gtol), feas=float(feas), mu0=float(opts.mu0),
+        mu_max=float(opts.mu_max), prune_tol=float(opts.prune_tol), tr_radius0=float(opts.tr_radius0),
+        tr_radius_max=float(opts.tr_radius_max), tr_radius_reset=float(opts.tr_radius_reset),
+        tr_shrink=float(opts.tr_shrink), method=METHODS[opts.method], step_cap=float(opts.step_cap),
+        margin=float(opts.resolved_margin(dtype)), warm_omega=float(opts.warm_omega),
+        viol_tol=float(viol_tol), smoothing=np.array(SMOOTHING), pp_smoothing=np.array(PP_SMOOTHING))
 
 
-def _numba_out(M: int, N: int) -> tuple[np.ndarray, ...]:
-    """Output arrays of ``cpu_kernels.multistart``: theta, lam, mu, smoothed F, violation, iters, converged,
-    stalled, capped, pruned, feasible."""
-    f = lambda *s: np.zeros(s)  # noqa: E731
-    i = lambda: np.zeros(M, np.int64)  # noqa: E731
-    bl = lambda: np.zeros(M, np.bool_)  # noqa: E731
-    return f(M, N), f(M, N), f(M), f(M), f(M), i(), bl(), bl(), i(), i(), bl()
-
-
-def _numba_result(out: tuple[np.ndarray, ...], dtype: torch.dtype, dev: torch.device) -> tuple[SolveResult, Tensor]:
+def _numba_result(out, dtype: torch.dtype, dev: torch.device) -> tuple[SolveResult, Tensor]:
     th, lam, mu, smv, viol, iters, conv, stall, capped, pruned, feas = (torch.from_numpy(x) for x in out)
     fl = lambda x: x.to(device=dev, dtype=dtype)  # noqa: E731
     dv = lambda x: x.to(device=dev)  # noqa: E731

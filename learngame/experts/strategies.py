@@ -24,6 +24,7 @@ from torch import Tensor
 from learngame.config import ConfigError, ScenarioConfig
 from learngame.experts.gauss_seidel import GameSolution, GSOptions, solve_deceptive, solve_game
 from learngame.experts.solver import SolverOptions
+from learngame.experts.spec import GameFields
 from learngame.game.dynamics import heading_to_velocity
 from learngame.game.sensitivity import RELEVANCE_FUNCTIONS
 from learngame.info import PURSUER_KEYS
@@ -33,40 +34,17 @@ from learngame.threads import small_tensor_threads
 
 
 @dataclass
-class RHCSettings:
-    """Settings of the RHC experts (``<player>.settings`` in YAML)."""
+class RHCSettings(GameFields):
+    """Settings of the RHC experts (``<player>.settings`` in YAML): the game's settings
+    (:class:`~learngame.experts.spec.GameFields`: horizon, Gauss-Seidel test, starts, constraints, risk time,
+    tie rule, payoff) and how this strategy runs them."""
 
-    N: int = 10
-    """Horizon length in steps (paper: 10, or 5 with dt = 0.2)."""
-    tol: float = 5e-3
-    """Gauss-Seidel convergence threshold (Frobenius norm of the N-step velocity change, paper 5e-3)."""
-    max_sweeps: int = 20
-    """Gauss-Seidel iteration cap."""
-    n_starts: int = 5
-    """Constant-heading starts per single optimisation (in addition to the warm start)."""
-    risk_starts: int = 8
-    """Scattered starts added to the pursuer's first-sweep fans where his risk is on near the obstacle
-    (``GSOptions.risk_starts``)."""
     relevance: str | None = None
     """Relevance function of the pursuer's risk; default: the scenario's."""
-    risk_time: str = "absolute"
-    """Time in the pursuer's sensitivity: ``absolute`` (``t_k + i dt``, default) or ``horizon`` (``i dt``)."""
-    safe_segments: bool = False
-    """Enlarge the sample constraints so that straight segments between samples stay clear as well."""
-    margin: float = 0.0
-    """Extra clearance added to r_o in the player's own constraints."""
     warm_start: bool = True
     """Reuse the previous decision's plans (shifted one step)."""
     max_iter: int = 100
     """Newton iterations per single optimisation (per start)."""
-    objective: str = "paper"
-    """The RHC payoff of Pursuer_Game / Evader_Game: ``paper`` (``|x_p^{k+N} - x_e^{k+N}|``, Sec. 5.1) or
-    ``capture`` (a soft count of the not-yet-captured horizon samples plus the distance to go, times
-    ``u_c - v_c``: :func:`learngame.experts.problems.capture_payoff`). E_d keeps the paper's."""
-    tie_tol: float = 1e-6
-    """Game values of visited Gauss-Seidel iterates within ``tie_tol (1 + |v|)`` count as equal; the tie goes to
-    the plan pair closer on average over the horizon (pursuer; farther for the evader). 0: the later sweep
-    (the rule before issue 22)."""
     backend: str = "auto"
     """Inner solver: ``numba`` (compiled scalar code, CPU), ``torch`` (batched tensor ops, any device) or
     ``auto`` (numba for CPU float64 work when installed, else torch)."""
@@ -90,6 +68,8 @@ class RHCSettings:
             raise ConfigError(f"{prefix}.max_iter: must be >= 1, got {self.max_iter}")
         if self.margin < 0:
             raise ConfigError(f"{prefix}.margin: must be >= 0, got {self.margin}")
+        if not 0 < self.viol_tol < 1e-2:
+            raise ConfigError(f"{prefix}.viol_tol: must be in (0, 1e-2), got {self.viol_tol}")
         if self.objective not in ("paper", "capture"):
             raise ConfigError(f"{prefix}.objective: must be 'paper' or 'capture', got {self.objective!r}")
         if not 0 <= self.tie_tol < 1e-2:
@@ -144,14 +124,8 @@ class _RHCBase(Strategy):
 
     def __init__(self, settings: RHCSettings, scenario: ScenarioConfig):
         self.settings = settings
-        self.opts = GSOptions(
-            N=settings.N, tol=settings.tol, max_sweeps=settings.max_sweeps, n_starts=settings.n_starts,
-            risk_starts=settings.risk_starts,
-            margin=settings.margin, safe_segments=settings.safe_segments,
-            relevance=settings.relevance or scenario.relevance, risk_time=settings.risk_time, tie_tol=settings.tie_tol,
-            objective=settings.objective,
-            solver=SolverOptions(max_iter=settings.max_iter, backend=settings.backend),
-        )
+        self.opts = GSOptions(**{**settings.game_fields(), "relevance": settings.relevance or scenario.relevance},
+                              solver=SolverOptions(max_iter=settings.max_iter, backend=settings.backend))
         self._warm_p: Tensor | None = None
         self._warm_e: Tensor | None = None
         self.last_stats: TensorDict | None = None
