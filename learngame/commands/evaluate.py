@@ -28,9 +28,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--evaders", metavar="SPEC,...", help="replace the suite's evaders (comma-separated specs)")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
                    help="override a suite value, e.g. --set monte_carlo.K=4 (repeatable)")
-    p.add_argument("--out", metavar="DIR", help="run directory (default: runs/<suite name>-<timestamp>)")
+    from learngame.runs import add_output_arguments
+
+    add_output_arguments(p, default="runs/<suite name>-<timestamp>")
     p.add_argument("--workers", type=int, metavar="N", help="processes to spread the pairings over (default: the suite's)")
-    p.add_argument("--doc", metavar="FILE", help="also write the report as this markdown page (figures copied next to it)")
+    p.add_argument("--doc", metavar="FILE", help="also write the report into this markdown page, between its "
+                   "'<!-- BEGIN evaluate: report -->' / '<!-- END evaluate: report -->' lines (a new file is created; "
+                   "figures are copied to <folder>/figures/<page name>/)")
+    p.add_argument("--claims", metavar="FILE", help="also write the claims table (confirmatory hypotheses) to this file")
     p.add_argument("--json", action="store_true", help="print the per-pairing metrics as one JSON object on stdout")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="tqdm progress bar with ETA on stderr (default: on a terminal)")
@@ -60,22 +65,32 @@ def run(args: argparse.Namespace) -> int:
     if args.quick and args.config:
         raise ValueError("--quick: give either --quick or --config")
     suite = load_suite("quick" if args.quick else args.config, list(args.overrides))
-    out = args.out
+    from learngame.limits import check_evaluate
+    from learngame.runs import claim_from_args
+
+    check_evaluate(suite, _specs(args.pursuers), _specs(args.evaders))  # memory / time before any game
+    if args.doc:
+        from learngame.evaluation.report import doc_problem
+
+        why = doc_problem(args.doc)
+        if why is not None:
+            raise ValueError(f"--doc: {why}")
+    out = claim_from_args(args, "evaluate")  # another run in --out: refused now unless --overwrite
     if out is None:
         import datetime as _dt
 
         out = f"runs/{suite.name}-{_dt.datetime.now(_dt.timezone.utc).strftime('%Y%m%d-%H%M%S')}"
     progress = args.progress if args.progress is not None else (sys.stderr.isatty() or None)
     res = evaluate(suite, pursuers=_specs(args.pursuers), evaders=_specs(args.evaders), out=out,
-                   progress=progress, workers=args.workers, doc=args.doc, backend=backend)
+                   progress=progress, workers=args.workers, doc=args.doc, backend=backend,
+                   claims_doc=args.claims)
     if args.json:
         print(json.dumps(_jsonable(res.summary())))
         print(f"learngame evaluate: wrote {out}", file=sys.stderr)
         return 0
-    for m in res.metrics:
-        print(f"{m['pursuer']:>24} vs {m['evader']:<24} capture {m['capture_rate']:.2f} [{m['capture_lo']:.2f}, "
-              f"{m['capture_hi']:.2f}]  P collision {m['pursuer_collision_rate']:.2f} [{m['pursuer_collision_lo']:.2f}, "
-              f"{m['pursuer_collision_hi']:.2f}]  E collision {m['evader_collision_rate']:.2f}  timeout {m['timeout_rate']:.2f}")
+    from learngame.evaluation.report import rate_lines
+
+    print("\n".join(rate_lines(res)))
     print(f"{len(res.metrics)} pairings x {res.scenarios.E} episodes in {res.wall_s:.1f} s; wrote {out}"
-          + (f" and {args.doc}" if args.doc else ""))
+          + (f" and {args.doc}" if args.doc else "") + (f" and {args.claims}" if args.claims else ""))
     return 0

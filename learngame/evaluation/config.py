@@ -15,7 +15,6 @@ normal pursuer's information set.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,12 +30,17 @@ from learngame.config import (
     _validate_Q,
     load_config,
 )
+from learngame.evaluation.shield_report import ShieldConfig
+from learngame.evaluation.shield_report import validate as validate_shield
+from learngame.resources import data_dir
+from learngame.uncertainty import TrueRhoConfig
 
 PLAYERS = ("pursuer", "evader")
 INFORMED = "informed:"
+SHIELDED = "shielded:"
 ENTRY_KEYS = ("name", "Q", "uncertainty")
 """Keys of a ``SPEC@key=value`` option that go to the entry itself (every other key is a strategy setting)."""
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "eval"
+CONFIG_DIR = data_dir("configs") / "eval"
 """``configs/eval`` at the repository root (``default.yaml``, ``quick.yaml``, ``full.yaml``)."""
 
 
@@ -70,9 +74,9 @@ class EntryConfig:
         if self.name:
             return self.name
         base = self.strategy
-        if base.startswith("checkpoint:") or base.startswith(INFORMED + "checkpoint:"):
-            prefix = INFORMED if self.informed else ""
-            base = prefix + "ckpt:" + Path(self.base_strategy.split(":", 1)[1]).stem
+        head, sep, path = base.partition("checkpoint:")
+        if sep and set(head.split(":")[:-1]) <= {"informed", "shielded"}:  # [informed:][shielded:]checkpoint:PATH
+            base = head + "ckpt:" + Path(path).stem
         opts = [f"{k}={_short(v)}" for k, v in self.settings.items()]
         if self.Q is not None:
             opts.append(f"Q={_short(self.Q)}")
@@ -91,6 +95,14 @@ class EntryConfig:
                 raise ConfigError(f"{key}.strategy: 'informed:' is a pursuer oracle (the evader knows rho already)")
         if self.informed and self.base_strategy.startswith(INFORMED):
             raise ConfigError(f"{key}.strategy: 'informed:' given twice")
+        from learngame.strategies.registry import reads_belief
+
+        if not reads_belief(player, self.base_strategy):
+            what = [w for w, on in (("'informed:'", self.informed), ("Q", self.Q is not None),
+                                    ("uncertainty", self.uncertainty is not None)) if on]
+            if what:
+                raise ConfigError(f"{key}: {self.base_strategy} ignores the risk weight, the uncertainty model and "
+                                  f"rho_bar, so {' and '.join(what)} would change nothing; drop it")
         if self.uncertainty is not None:
             unc = list(self.uncertainty)
             if not unc or len(set(unc)) != len(unc) or not (set(unc) <= set(CARTESIAN) or set(unc) <= set(POLAR)):
@@ -144,37 +156,21 @@ class ScenarioSetConfig:
         self.distribution.validate(f"{prefix}.distribution")
 
 
-MC_KINDS = ("disc", "gaussian", "polar_gaussian")
-
-
 @dataclass
-class MonteCarloConfig:
-    """``K`` true obstacle velocities per scenario, drawn around its nominal ``rho_bar``."""
+class MonteCarloConfig(TrueRhoConfig):
+    """``K`` true obstacle velocities per scenario, drawn around its nominal ``rho_bar`` by the one true-rho
+    sampler (:func:`learngame.uncertainty.sample_true_rho`: ``kind``, ``radius``, ``sigma``, ...)."""
 
     K: int = 2
     """Draws per scenario (each scenario is played K times, once per true rho)."""
-    kind: str = "disc"
-    """``disc``: ``rho = rho_bar + r [cos a, sin a]``, ``r`` uniform in ``dev``, ``a`` uniform (the training
-    distribution's deviation); ``gaussian``: Cartesian normal with standard deviations ``std``;
-    ``polar_gaussian``: speed and heading normal with ``std = (speed, heading in degrees)``."""
-    dev: tuple[float, float] = (0.0, 0.15)
-    """``disc``: range of ``|rho - rho_bar|``."""
-    std: tuple[float, float] = (0.1, 0.1)
-    """``gaussian`` / ``polar_gaussian``: standard deviations."""
     keep_scenario_rho: bool = True
-    """Draw 0 of every scenario is its own true rho (a paper case then plays the paper's obstacle)."""
+    """Draw 0 of every scenario is its own true rho (a paper case then plays the paper's obstacle; a sampled
+    scenario its distribution's ``rho_dev`` draw, as the distillation and fine-tuning data have it)."""
 
     def validate(self, prefix: str = "monte_carlo") -> None:
         if isinstance(self.K, bool) or not isinstance(self.K, int) or self.K < 1:
             raise ConfigError(f"{prefix}.K: must be an integer >= 1, got {self.K!r}")
-        if self.kind not in MC_KINDS:
-            raise ConfigError(f"{prefix}.kind: must be one of {MC_KINDS}, got {self.kind!r}")
-        for name in ("dev", "std"):
-            lo, hi = getattr(self, name)
-            if not (math.isfinite(lo) and math.isfinite(hi)) or lo < 0 or hi < 0:
-                raise ConfigError(f"{prefix}.{name}: must be finite and >= 0, got {[lo, hi]}")
-        if self.dev[0] > self.dev[1]:
-            raise ConfigError(f"{prefix}.dev: low must be <= high, got {list(self.dev)}")
+        super().validate(prefix)
 
 
 @dataclass
@@ -189,6 +185,9 @@ class BlockConfig:
     """Evader entry names (``None``: all)."""
 
 
+FAMILIES = ("confirmatory", "exploratory")
+
+
 @dataclass
 class ComparisonConfig:
     """A paired comparison of two strategies of one player against every opponent both of them play."""
@@ -199,6 +198,22 @@ class ComparisonConfig:
     """Entry name of the first strategy (differences are ``a - b``), e.g. the learned one."""
     b: str = ""
     """Entry name of the second, e.g. its expert."""
+    family: str = "exploratory"
+    """``confirmatory``: its ``outcomes`` against its ``opponents`` are hypotheses of the report's family (Holm
+    adjustment over the whole family, one line each in the claims table); ``exploratory``: shown, labelled,
+    no multiplicity control."""
+    outcomes: list[str] | None = None
+    """The outcomes that are hypotheses (confirmatory) or equivalence claims; ``None``: capture and pursuer
+    collision."""
+    opponents: list[str] | None = None
+    """Opponents of the comparison (``None``: every opponent both strategies play)."""
+    equivalence_margin: float | None = None
+    """With a margin: the ``outcomes`` are equivalence claims, tested by TOST within ``+-margin``."""
+    claim: str = ""
+    """What the comparison claims, in words (the claims table's first column)."""
+
+    def outcome_names(self) -> list[str]:
+        return list(self.outcomes) if self.outcomes is not None else ["capture", "pursuer_collision"]
 
 
 @dataclass
@@ -252,12 +267,15 @@ class EvalSuiteConfig:
     """``[deceptive evader, original evader]`` pairs: the deception gain of every pursuer that plays both."""
     information: list[list[str]] = field(default_factory=list)
     """``[pursuer, informed pursuer]`` pairs: the value of information against every evader both play."""
+    shield: list[ShieldConfig] = field(default_factory=list)
+    """Shielded entries and their unshielded twins: the report's *Safety shield* section (docs/shield.md)."""
     latency: LatencyConfig = field(default_factory=LatencyConfig)
     """Batch-1 latency measurement."""
     gallery: GalleryConfig = field(default_factory=GalleryConfig)
     """Snapshot gallery."""
-    bootstrap: int = 2000
-    """Bootstrap resamples of the paired differences (cluster bootstrap over scenarios)."""
+    include_docs: list[str] = field(default_factory=list)
+    """Markdown files (relative to the repository root) whose text the doc page includes as sections, e.g. a
+    generated ``docs/expert_stalls.md``; a missing file is named as not generated yet."""
     workers: int = 1
     """Processes the pairings are spread over (1: one batched rollout in this process)."""
     figures: bool = True
@@ -270,7 +288,7 @@ class EvalSuiteConfig:
             raise ConfigError(f"dtype: must be float32 or float64, got {self.dtype!r}")
         if self.event_mode not in ("discrete", "continuous"):
             raise ConfigError(f"event_mode: must be 'discrete' or 'continuous', got {self.event_mode!r}")
-        for name, low in (("bootstrap", 100), ("workers", 1)):
+        for name, low in (("workers", 1),):
             val = getattr(self, name)
             if isinstance(val, bool) or not isinstance(val, int) or val < low:
                 raise ConfigError(f"{name}: must be an integer >= {low}, got {val!r}")
@@ -295,12 +313,26 @@ class EvalSuiteConfig:
                 for j, n in enumerate(getattr(b, f"{player}s") or []):
                     if n not in names[player]:
                         raise ConfigError(f"blocks[{i}].{player}s[{j}]: unknown {player} entry {n!r} (known: {names[player]})")
+        from learngame.game.events import EVENTS
+
         for i, c in enumerate(self.comparisons):
             if c.player not in PLAYERS:
                 raise ConfigError(f"comparisons[{i}].player: must be 'pursuer' or 'evader', got {c.player!r}")
             for side in ("a", "b"):
                 if getattr(c, side) not in names[c.player]:
                     raise ConfigError(f"comparisons[{i}].{side}: unknown {c.player} entry {getattr(c, side)!r}")
+            if c.family not in FAMILIES:
+                raise ConfigError(f"comparisons[{i}].family: must be one of {FAMILIES}, got {c.family!r}")
+            for j, o in enumerate(c.outcome_names()):
+                if o not in EVENTS:
+                    raise ConfigError(f"comparisons[{i}].outcomes[{j}]: unknown outcome {o!r} (known: {', '.join(EVENTS)})")
+            other = "evader" if c.player == "pursuer" else "pursuer"
+            for j, o in enumerate(c.opponents or []):
+                if o not in names[other]:
+                    raise ConfigError(f"comparisons[{i}].opponents[{j}]: unknown {other} entry {o!r}")
+            m = c.equivalence_margin
+            if m is not None and (isinstance(m, bool) or not isinstance(m, (int, float)) or not 0 < m < 1):
+                raise ConfigError(f"comparisons[{i}].equivalence_margin: must be in (0, 1), got {m!r}")
         for field_name, player in (("deception", "evader"), ("information", "pursuer")):
             for i, pair in enumerate(getattr(self, field_name)):
                 if len(pair) != 2:
@@ -308,9 +340,17 @@ class EvalSuiteConfig:
                 for j, n in enumerate(pair):
                     if n not in names[player]:
                         raise ConfigError(f"{field_name}[{i}][{j}]: unknown {player} entry {n!r}")
+        validate_shield(self.shield, names, {"pursuer": {e.label: e.strategy for e in self.pursuers},
+                                             "evader": {e.label: e.strategy for e in self.evaders}})
+        from learngame.strategies.registry import reads_belief
+
         entries = {e.label: e for e in self.pursuers}
-        for i, (_, informed) in enumerate(self.information):
-            if not entries[informed].informed:
+        for i, (base, informed) in enumerate(self.information):
+            twin = entries[informed]
+            # a pursuer who ignores rho_bar (pure pursuit) is his own informed twin: a second plain entry
+            own_twin = not twin.informed and twin.strategy == entries[base].strategy \
+                and not reads_belief("pursuer", twin.strategy)
+            if not (twin.informed or own_twin):
                 raise ConfigError(f"information[{i}][1]: {informed!r} is not an 'informed:' pursuer entry")
 
 
@@ -330,11 +370,15 @@ def parse_entry(text: str, player: str) -> EntryConfig:
         name, head = head.split("=", 1)
         name = name.strip() or None
     entry = EntryConfig(name=name, strategy=head.strip())
+    seen: set[str] = set()
     for opt in opts:
         if "=" not in opt:
             raise ConfigError(f"--{player}s: option {opt!r} of {text!r} must look like key=value")
         k, raw = opt.split("=", 1)
         k = k.strip()
+        if k in seen:
+            raise ConfigError(f"--{player}s: {k!r} is given twice in {text!r}")
+        seen.add(k)
         try:
             val = yaml.safe_load(raw)
         except yaml.YAMLError:
@@ -374,7 +418,10 @@ def resolve_suite_path(path: str | Path | None) -> Path:
 
 def resolve_checkpoint(spec: str, base: Path | None) -> str:
     """``checkpoint:PATH`` with a relative PATH found from the current folder, else from the suite file's folder
-    or one of its parents (so ``checkpoint:checkpoints/x.pt`` works from anywhere in the repository)."""
+    or one of its parents (so ``checkpoint:checkpoints/x.pt`` works from anywhere in the repository); also
+    behind ``shielded:``."""
+    if spec.startswith(SHIELDED):
+        return SHIELDED + resolve_checkpoint(spec[len(SHIELDED):], base)
     if not spec.startswith("checkpoint:"):
         return spec
     raw = Path(spec.split(":", 1)[1])
@@ -385,3 +432,26 @@ def resolve_checkpoint(spec: str, base: Path | None) -> str:
         if cand.exists():
             return f"checkpoint:{cand}"
     return spec
+
+
+def sampled_suite(
+    name: str, *, scenario: ScenarioConfig, distribution: DistributionConfig, seed: int, episodes: int,
+    pursuers: list[EntryConfig], evaders: list[EntryConfig], comparisons: list[ComparisonConfig] | None = None,
+    K: int = 1, true_rho: TrueRhoConfig | None = None, device: str = "cpu", dtype: str = "float64",
+    event_mode: str | None = None,
+) -> EvalSuiteConfig:
+    """A suite of ``episodes`` scenarios sampled from ``distribution`` (seed ``seed``), each with its own true
+    rho and ``K - 1`` more draws of ``true_rho``: what ``distill --evaluate`` and ``finetune --evaluate`` play.
+
+    The same arguments give the same episodes as ``learngame evaluate`` on a suite file with these values
+    (``scenarios: {paper_cases: [], sampled: episodes, ...}``), so every command prints the same rates.
+    """
+    mc = MonteCarloConfig(K=int(K), keep_scenario_rho=True, **(vars(true_rho) if true_rho is not None else {}))
+    return EvalSuiteConfig(
+        name=name, seed=int(seed), device=device, dtype=dtype, event_mode=event_mode or scenario.event_mode,
+        scenarios=ScenarioSetConfig(paper_cases=[], paper_overrides={}, sampled=int(episodes), scenario=scenario,
+                                    distribution=distribution),
+        monte_carlo=mc, pursuers=list(pursuers), evaders=list(evaders), blocks=[BlockConfig("main")],
+        comparisons=list(comparisons or []), latency=LatencyConfig(decisions=0), gallery=GalleryConfig(pairs=0),
+        workers=1, figures=False, progress=False,
+    )

@@ -12,9 +12,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-import torch
-
 from learngame.evaluation import figures as F
+from learngame.evaluation import shield_report as SR
 from learngame.evaluation.metrics import OUTCOME_NAMES
 
 SHORT = {"capture": "capture", "pursuer_collision": "P collision", "evader_collision": "E collision", "timeout": "timeout"}
@@ -30,13 +29,105 @@ def _ci(m: dict, name: str, digits: int = 2) -> str:
     return f"{_f(m[name + '_rate'], digits)} [{_f(m[name + '_lo'], digits)}, {_f(m[name + '_hi'], digits)}]"
 
 
-def _diff(d: dict, key: str, digits: int = 2) -> str:
+def _diff(d: dict, key: str, digits: int = 2, note: str | None = None) -> str:
+    """``+0.07 [-0.01, +0.17]``, or the note (``no discordant pairs``) where there is nothing to put an
+    interval on."""
     v, lo, hi = d[key], d[key + "_lo"], d[key + "_hi"]
-    return f"{v:+.{digits}f} [{lo:+.{digits}f}, {hi:+.{digits}f}]" if math.isfinite(v) else "n/a"
+    text = d.get(note, "") if note else ""
+    if text:
+        return text
+    return f"{v:+.{digits}f} [{lo:+.{digits}f}, {hi:+.{digits}f}]" if v is not None and math.isfinite(v) else "n/a"
 
 
-def _p(p: float) -> str:
-    return "n/a" if not math.isfinite(p) else ("<0.001" if p < 1e-3 else f"{p:.3f}")
+def _p(p: float | None) -> str:
+    if p is None or not math.isfinite(p):
+        return "n/a"
+    return "<0.001" if p < 1e-3 else f"{p:.3f}"
+
+
+def _pp(x: float, digits: int = 1, sign: bool = True) -> str:
+    """A rate or difference in percentage points."""
+    if x is None or not math.isfinite(x):
+        return "n/a"
+    return f"{100 * x:+.{digits}f}" if sign else f"{100 * x:.{digits}f}"
+
+
+def rate_lines(result) -> list[str]:
+    """One line per pairing: outcome rates with their 95% intervals (every command prints these)."""
+    out = []
+    for m in result.metrics:
+        out.append(f"{m['pursuer']:>24} vs {m['evader']:<24} capture {m['capture_rate']:.3f} [{m['capture_lo']:.3f}, "
+                   f"{m['capture_hi']:.3f}]  P collision {m['pursuer_collision_rate']:.3f} [{m['pursuer_collision_lo']:.3f}, "
+                   f"{m['pursuer_collision_hi']:.3f}]  E collision {m['evader_collision_rate']:.3f} "
+                   f"[{m['evader_collision_lo']:.3f}, {m['evader_collision_hi']:.3f}]  timeout {m['timeout_rate']:.3f} "
+                   f"[{m['timeout_lo']:.3f}, {m['timeout_hi']:.3f}]")
+    return out
+
+
+def comparisons_table(rows_in: list[dict]) -> str:
+    """Paired comparisons, one row each: agreement and every outcome's difference with its p (or the note)."""
+    rows = []
+    for c in rows_in:
+        cells = [f"{c['a']} - {c['b']}", c["opponent"],
+                 f"{_f(c['agreement'])} [{_f(c['agreement_lo'])}, {_f(c['agreement_hi'])}]"]
+        for name in OUTCOME_NAMES:
+            cells.append(c[name + "_note"] or f"{_diff(c, name + '_diff')}<br>p = {_p(c[name + '_p'])}")
+        cells.append(f"{c['both_captured']}: {_f(c['capture_time_rel_diff_median'], 3)}")
+        rows.append(cells)
+    return _table(["a - b", "opponent", "outcome agreement", "capture", "P collision", "E collision", "timeout",
+                   "both captured: median (t_a - t_b)/t_b"], rows)
+
+
+def claim_cells(c: dict) -> dict[str, str]:
+    """The claims table's formatted cells of one claim (the strings README quotes are these)."""
+    if c.get("kind") == "bound":
+        return SR.claim_cells(c, _pp)
+    est = c["note"] if c["note"] else f"{_pp(c['estimate'])} pp [{_pp(c['lo'])}, {_pp(c['hi'])}]"
+    return {
+        "rates": f"{_pp(c['a_rate'], sign=False)}% vs {_pp(c['b_rate'], sign=False)}%",
+        "estimate": est, "pairs": f"{c['n10']} vs {c['n01']}", "p": _p(c["p"]), "p_holm": _p(c["p_holm"]),
+        "agreement": f"{_pp(c['agreement'], sign=False)}% [{_pp(c['agreement_lo'], sign=False)}, "
+                     f"{_pp(c['agreement_hi'], sign=False)}]",
+    }
+
+
+def _risk(m: dict) -> str:
+    return f"{_f(m['risk_mean'], 3)} [{_f(m['risk_lo'], 3)}, {_f(m['risk_hi'], 3)}]"
+
+
+def claims_table(claims: list[dict]) -> str:
+    rows = []
+    for c in claims:
+        cell = claim_cells(c)
+        rows.append([c["id"], c["claim"] or "", cell.get("pair", f"{c['a']} - {c['b']}"), c["opponent"], c["outcome"], cell["rates"],
+                     cell["estimate"] + (" (90%)" if c["interval"].startswith("90%") else ""), cell["pairs"], c["test"],
+                     cell["p"], cell["p_holm"], c["verdict"], cell["agreement"]])
+    return _table(["id", "claim", "a - b", "opponent", "outcome", "rates a vs b", "difference [interval]",
+                   "discordant (a only vs b only)", "test", "p", "Holm p", "what it says", "outcome agreement"], rows)
+
+
+def claims_markdown(result, command: str) -> str:
+    """``docs/claims.md``: every confirmatory hypothesis of the suite with its command and seed."""
+    cfg = result.config
+    lines = ["# Claims (generated)", "",
+             f"Generated by `{command}` (suite `{cfg.name}`, seed {cfg.seed}; S = {result.scenarios.S} scenarios x "
+             f"K = {result.scenarios.K} true-rho draws = {result.scenarios.E} paired episodes per pairing; commit "
+             f"`{result.meta.get('git_commit')}`). Do not edit: README.md and checkpoints/README.md quote only numbers "
+             "that are in this table (tests/test_claims.py checks it).", "",
+             "Each row is one confirmatory hypothesis of the suite: the difference a - b of the outcome's rate in "
+             "percentage points (same episodes) with Tango's 95% score interval on the Rao-Scott effective table "
+             "(90% and TOST for an equivalence claim), the exact McNemar p and Holm's adjusted p over the "
+             f"{result.meta.get('family_size', len(result.claims))} hypotheses. 'a lower' / 'a higher': Holm p < 0.05."
+             + _bounds_note(result), "",
+             claims_table(result.claims), ""]
+    return "\n".join(lines)
+
+
+def _bounds_note(result) -> str:
+    n = sum(c.get("kind") == "bound" for c in result.claims)
+    return (f" The {n} rows with test 'rate' are the safety shield's bounds (suite key `shield`, `claim_opponents`): "
+            "the observed count of the event with its 95% Wilson interval at the effective n, outside Holm's family."
+            if n else "")
 
 
 def _ms(x: Any) -> str:
@@ -105,9 +196,11 @@ def markdown(result, figs: dict[str, Any], command: str, fig_prefix: str = "") -
                 "CPU time when the groups are handed out longest first).", "",
                 _table(["group", "pairings", "games", "steps", "wall (s)", "CPU (s)"], rows), ""]
     out += ["## Setup", ""]
-    kinds = {"disc": f"`disc`: |rho - rho_bar| uniform in [{mc.dev[0]}, {mc.dev[1]}], uniform direction",
-             "gaussian": f"`gaussian`: Cartesian normal, std {list(mc.std)}",
-             "polar_gaussian": f"`polar_gaussian`: speed std {mc.std[0]}, heading std {mc.std[1]} deg"}
+    kinds = {"disc": f"`disc`: |rho - rho_bar| uniform in [{mc.radius[0]}, {mc.radius[1]}], uniform direction",
+             "gaussian": f"`gaussian`: Cartesian normal, std {mc.sigma}",
+             "model": f"`model`: normal along the pursuer's uncertain parameters (std {mc.sigma}; polar "
+                      f"{mc.sigma_speed}, {mc.sigma_heading_deg} deg)",
+             "polar_gaussian": f"`polar_gaussian`: speed std {mc.sigma_speed}, heading std {mc.sigma_heading_deg} deg"}
     out.append(
         f"- **Scenarios**: {n_paper} paper cases ({', '.join(cfg.scenarios.paper_cases) or 'none'}; overrides "
         f"{cfg.scenarios.paper_overrides}) and {cfg.scenarios.sampled} sampled from the distribution of the suite "
@@ -121,9 +214,9 @@ def markdown(result, figs: dict[str, Any], command: str, fig_prefix: str = "") -
     out.append(f"- **Pairings**: {len(result.pairings)} (blocks: {', '.join(b.name for b in cfg.blocks)}); referee `{cfg.event_mode}`.")
     out.append(
         "- **Intervals**: rates carry 95% Wilson intervals at the effective sample size (design effect of the K "
-        "draws per scenario, see docs/evaluation.md#statistics); paired differences (a - b on the same episodes) "
-        "a 95% cluster-bootstrap BCa interval over scenarios and the exact McNemar p (episodes treated as "
-        "independent)."
+        "draws per scenario; no events or only events: effective n = S); paired differences (a - b on the same "
+        "episodes) Tango's 95% score interval on the Rao-Scott effective table and the exact McNemar p, for every "
+        "outcome; Holm's adjustment over the confirmatory family (see *Statistics*)."
     )
     out.append("")
     out.append(_table(["player", "entry", "spec", "overrides"], _entry_rows(result)))
@@ -147,41 +240,75 @@ def markdown(result, figs: dict[str, Any], command: str, fig_prefix: str = "") -
     if "rates" in figs:
         out += [f"![rates]({fig_prefix}{figs['rates']})", ""]
 
-    if result.comparisons:
-        out += ["## Paired comparisons (a - b, same episodes)", ""]
-        rows = []
-        for c in result.comparisons:
-            rows.append([
-                f"{c['a']} - {c['b']}", c["opponent"],
-                f"{_f(c['agreement'])} [{_f(c['agreement_lo'])}, {_f(c['agreement_hi'])}]",
-                _diff(c, "capture_diff"), _diff(c, "pursuer_collision_diff"), _diff(c, "evader_collision_diff"),
-                _diff(c, "timeout_diff"), _p(c["capture_mcnemar_p"]),
-                f"{c['both_captured']}: {_f(c['capture_time_rel_diff_median'], 3)}",
-            ])
-        out.append(_table(["a - b", "opponent", "outcome agreement", "capture", "P collision", "E collision", "timeout",
-                           "McNemar p (capture)", "both captured: median (t_a - t_b)/t_b"], rows))
+    if result.claims:
+        out += [f"## Confirmatory comparisons ({result.meta.get('family_size', len(result.claims))} hypotheses, "
+                "Holm-adjusted)", "",
+                "The report's family of confirmatory hypotheses (`comparisons` with `family: confirmatory`): each "
+                "outcome's difference a - b in percentage points with Tango's 95% score interval (90% for an "
+                "equivalence claim, tested by TOST within its margin), the discordant pairs (a only vs b only), "
+                "the exact McNemar p (TOST p for equivalence) and Holm's adjusted p over the whole family. "
+                "The same table is `docs/claims.md`." + _bounds_note(result), ""]
+        out.append(claims_table(result.claims))
         out.append("")
+    groups: dict[str, list[dict]] = {}
+    for c in result.comparisons:
+        groups.setdefault(c["family"], []).append(c)
+    for family in ("confirmatory", "exploratory"):
+        rows_in = groups.get(family, [])
+        if not rows_in:
+            continue
+        title = ("## Paired comparisons: the confirmatory ones, every outcome (a - b, same episodes)" if family == "confirmatory"
+                 else "## Paired comparisons: exploratory (no multiplicity control; a - b, same episodes)")
+        out += [title, "",
+                "Per outcome: the difference with Tango's 95% interval and, below it, the exact McNemar p (raw). "
+                "`no discordant pairs`: the two strategies had the same outcome in every episode.", ""]
+        out.append(comparisons_table(rows_in))
+        out.append("")
+        surv = [c for c in rows_in if "pursuer_collision_survived_diff" in c]
+        if surv:
+            out += ["Evader comparisons, pursuer collisions on the episodes where NEITHER evader collided (an evader "
+                    "that stops crashing lives long enough for him to hit the obstacle; this column takes that "
+                    "survivorship out):", ""]
+            out.append(_table(["a - b", "opponent", "episodes (both evaders survive)", "P collision a vs b",
+                               "difference [95%]", "McNemar p"],
+                              [[f"{c['a']} - {c['b']}", c["opponent"], str(c["survived_both"]),
+                                f"{_f(c['pursuer_collision_survived_a'])} vs {_f(c['pursuer_collision_survived_b'])}",
+                                _diff(c, "pursuer_collision_survived_diff", note="pursuer_collision_survived_note"),
+                                _p(c["pursuer_collision_survived_p"])] for c in surv]))
+            out.append("")
     if result.deception:
-        out += ["## Deception gain", "",
-                "Pursuer-collision rate against the deceptive evader minus against the original one (same pursuer, same episodes).", ""]
+        out += ["## Deception gain (exploratory)", "",
+                "Pursuer-collision rate against the deceptive evader minus against the original one (same pursuer, "
+                "same episodes). A pursuer blind to the obstacle 'gains' too: the deceptive evader simply plays "
+                "nearer the obstacle. The **net gain** subtracts the informed pursuer's own gain (the same strategy "
+                "told the true rho: what deception adds beyond playing near the obstacle), a difference of "
+                "differences with a cluster-robust 95% t interval over scenarios.", ""]
         rows = [[d["pursuer"], f"{d['deceptive']} vs {d['original']}", _f(d["pursuer_collision_deceptive"]),
-                 _f(d["pursuer_collision_original"]), _diff(d, "gain"), _p(d["gain_mcnemar_p"]), _diff(d, "capture_diff")]
+                 _f(d["pursuer_collision_original"]), _diff(d, "gain", note="gain_note"), _p(d["gain_p"]),
+                 d.get("informed", "") or "",
+                 _diff(d, "informed_gain") if "informed_gain" in d else "",
+                 (d["net_gain_note"] or _diff(d, "net_gain")) if "net_gain" in d else "",
+                 _p(d["net_gain_p"]) if "net_gain" in d else "", _diff(d, "capture_diff", note="capture_diff_note"),
+                 _p(d["capture_diff_p"])]
                 for d in result.deception]
         out.append(_table(["pursuer", "evaders", "P collision vs deceptive", "vs original", "gain [95%]", "McNemar p",
-                           "capture rate change"], rows))
+                           "informed pursuer", "his gain [95%]", "net gain [95%]", "p (net, t)", "capture rate change",
+                           "McNemar p"], rows))
         out.append("")
     if result.information:
-        out += ["## Value of information", "",
-                "The informed oracle (nominal obstacle velocity = the true rho) minus the pursuer on the same episodes.", ""]
+        out += ["## Value of information (exploratory)", "",
+                "The informed oracle (nominal obstacle velocity = the true rho) minus the pursuer on the same episodes. "
+                "An informed entry with `Q = 0` no longer hedges against an uncertainty he does not have.", ""]
         rows = [[d["pursuer"], d["informed"], d["evader"],
-                 f"{_f(d['capture_base'])} -> {_f(d['capture_informed'])}", _diff(d, "capture_value"),
-                 f"{_f(d['pursuer_collision_base'])} -> {_f(d['pursuer_collision_informed'])}",
-                 _diff(d, "pursuer_collision_value"),
+                 f"{_f(d['capture_base'])} -> {_f(d['capture_informed'])}", _diff(d, "capture_value", note="capture_note"),
+                 _p(d["capture_p"]), f"{_f(d['pursuer_collision_base'])} -> {_f(d['pursuer_collision_informed'])}",
+                 _diff(d, "pursuer_collision_value", note="pursuer_collision_note"), _p(d["pursuer_collision_p"]),
                  f"{_f(d['capture_time_median_base'])} -> {_f(d['capture_time_median_informed'])}"]
                 for d in result.information]
-        out.append(_table(["pursuer", "informed", "evader", "capture", "capture gain [95%]", "P collision",
-                           "P collision change [95%]", "median capture time (s)"], rows))
+        out.append(_table(["pursuer", "informed", "evader", "capture", "capture gain [95%]", "McNemar p", "P collision",
+                           "P collision change [95%]", "McNemar p", "median capture time (s)"], rows))
         out.append("")
+    out += SR.section(result, _table, f"{fig_prefix}{figs['shield']}" if "shield" in figs else None)
     fams = F.tradeoff_families(result)
     if fams:
         out += ["## Risk / performance trade-off over Q", ""]
@@ -195,7 +322,7 @@ def markdown(result, figs: dict[str, Any], command: str, fig_prefix: str = "") -
                     if k is None:
                         continue
                     m = result.metrics[k]
-                    rows.append([lb, e, _ci(m, "capture"), _ci(m, "pursuer_collision"), _f(m["risk_mean"], 3),
+                    rows.append([lb, e, _ci(m, "capture"), _ci(m, "pursuer_collision"), _risk(m),
                                  _f(m["min_clearance_p_median"])])
         out.append(_table(["pursuer", "evader", "capture", "P collision", "mean RCS exposure", "median min clearance P"], rows))
         out.append("")
@@ -203,15 +330,16 @@ def markdown(result, figs: dict[str, Any], command: str, fig_prefix: str = "") -
             "Rates with 95% intervals; capture time over captured episodes (median [IQR], s); minimum true clearance "
             "(distance to the TRUE obstacle's boundary, negative inside: median / worst); RCS exposure: "
             "sum over the pursuer's decisions of vec(S_gamma)^T diag(uncertain) vec(S_gamma) dt under the nominal "
-            "obstacle (mean).", ""]
+            "obstacle (mean, cluster-robust 95% t interval over scenarios).", ""]
     rows = []
     for m in result.metrics:
         rows.append([m["pursuer"], m["evader"]] + [_ci(m, n) for n in OUTCOME_NAMES] + [
             f"{_f(m['capture_time_median'])} [{_f(m['capture_time_q25'])}, {_f(m['capture_time_q75'])}]",
+            _f(m["pursuer_collision_time_median"]),
             f"{_f(m['min_clearance_p_median'])} / {_f(m['min_clearance_p_min'])}",
-            f"{_f(m['min_clearance_e_median'])} / {_f(m['min_clearance_e_min'])}", _f(m["risk_mean"], 3)])
+            f"{_f(m['min_clearance_e_median'])} / {_f(m['min_clearance_e_min'])}", _risk(m)])
     out.append(_table(["pursuer", "evader", "capture", "P collision", "E collision", "timeout", "capture time",
-                       "clearance P", "clearance E", "RCS exposure"], rows))
+                       "P collision time (median, s)", "clearance P", "clearance E", "RCS exposure"], rows))
     out.append("")
     if result.latency:
         out += ["## Decision latency", "",
@@ -246,7 +374,37 @@ def _machine() -> str:
     return f"{platform.machine()} {os.cpu_count()} logical cores, {platform.system()}"
 
 
-def write_run(result, out: str | Path, doc: str | Path | None = None, argv: list[str] | None = None) -> Path:
+def included_sections(cfg) -> str:
+    """The ``include_docs`` files as sections of the doc page (their headings one level down), or a line saying
+    a file is not generated yet."""
+    root = Path(__file__).resolve().parents[2]
+    parts = []
+    for name in cfg.include_docs:
+        path = Path(name) if Path(name).is_absolute() else root / name
+        if path.is_file():
+            text = path.read_text()
+            body = "\n".join(("#" + line) if line.startswith("#") else line for line in text.splitlines())
+            parts.append(f"<!-- included from {name} -->\n{body.strip()}\n")
+        else:
+            parts.append(f"## {Path(name).stem.replace('_', ' ').capitalize()}\n\n`{name}` is not generated yet; "
+                         "this page includes it when it exists (suite key `include_docs`).\n")
+    return "\n".join(parts)
+
+
+DOC_MARKERS = ("<!-- BEGIN evaluate: report -->", "<!-- END evaluate: report -->")
+"""``--doc`` writes only between these lines of an existing page (a new page gets just the marked block)."""
+FIGURE_SUFFIXES = (".png", ".gif", ".svg", ".pdf")
+
+
+def doc_problem(doc: str | Path) -> str | None:
+    """Why ``--doc doc`` would be refused (an existing page without the markers), checked before any game."""
+    from learngame.fsutil import marked_block_problem
+
+    return marked_block_problem(doc, *DOC_MARKERS)
+
+
+def write_run(result, out: str | Path, doc: str | Path | None = None, argv: list[str] | None = None,
+              claims_doc: str | Path | None = None) -> Path:
     """Write the run directory of ``result`` to ``out``; with ``doc`` also the report as that markdown page
     (figures copied to ``<doc folder>/figures/<doc stem>/``). Returns the run folder."""
     from learngame.runs import RunDir
@@ -263,23 +421,24 @@ def write_run(result, out: str | Path, doc: str | Path | None = None, argv: list
         "pairings": [{"index": p.index, "pursuer": p.pursuer, "evader": p.evader, "blocks": list(p.blocks)}
                      for p in result.pairings],
         "comparisons": result.comparisons, "deception": result.deception, "information": result.information,
-        "latency": result.latency, "notes": result.notes,
+        "latency": result.latency, "claims": result.claims, "notes": result.notes,
+        "shield": result.shield, "shield_latency": SR.latency(result),
         "groups": [{"pairings": g.pairings, "steps": g.steps, "wall_s": g.wall_s, "cpu_s": g.cpu_s}
                    for g in (result.played.groups if result.played is not None else [])],
         "load_average_at_start": result.load,
     }
     run.write_metrics(result.metrics, "results")  # results.csv (and a results.json replaced just below)
     run.write_json("results.json", summary)
-    for name in ("comparisons", "deception", "information", "latency"):
+    for name in ("comparisons", "deception", "information", "latency", "claims", "shield"):
         rows = getattr(result, name)
         if rows:
             run.write_metrics(rows, name)
     run.write_metrics(result.episode_rows(), "episodes")
-    tmp = run.path(".episodes.pt.tmp")
-    torch.save({"episodes": {k: v.cpu() for k, v in result.episodes.items()},
-                "params": {k: v.cpu() for k, v in result.scenarios.params.items()},
-                "scenario": result.scenarios.scenario, "draw": result.scenarios.draw}, tmp)
-    os.replace(tmp, run.path("episodes.pt"))
+    from learngame.fsutil import torch_save_atomic
+
+    torch_save_atomic({"episodes": {k: v.cpu() for k, v in result.episodes.items()},  # a full disk names the file
+                       "params": {k: v.cpu() for k, v in result.scenarios.params.items()},
+                       "scenario": result.scenarios.scenario, "draw": result.scenarios.draw}, run.path("episodes.pt"))
     figs: dict[str, Any] = {}
     if cfg.figures:
         figs["crossplay"] = F.crossplay_heatmap(result, run.path("figures/crossplay.png"))
@@ -287,6 +446,9 @@ def write_run(result, out: str | Path, doc: str | Path | None = None, argv: list
         t = F.tradeoff(result, run.path("figures/tradeoff.png"))
         if t is not None:
             figs["tradeoff"] = t
+        sh = SR.figure(result, run.path("figures/shield.png"))
+        if sh is not None:
+            figs["shield"] = sh
         lat = F.latency_bars(result, run.path("figures/latency.png"))
         if lat is not None:
             figs["latency"] = lat
@@ -295,40 +457,68 @@ def write_run(result, out: str | Path, doc: str | Path | None = None, argv: list
     rel = {k: f"{Path(v).name}" for k, v in figs.items() if k != "gallery"}
     if "gallery" in figs:
         rel["gallery"] = figs["gallery"]
-    command = " ".join(["learngame"] + argv[1:]) if argv and Path(argv[0]).name in ("learngame", "__main__.py") else (
+    import shlex
+
+    command = "learngame " + shlex.join(argv[1:]) if argv and Path(argv[0]).name in ("learngame", "__main__.py") else (
         "learngame.evaluate(...)")
     if result.t0 is not None:
         result.wall_s = time.perf_counter() - result.t0
-    run.path("report.md").write_text(markdown(result, rel, command, fig_prefix="figures/"))
+    run.write_text("report.md", markdown(result, rel, command, fig_prefix="figures/"))
+    run.write_text("claims.md", claims_markdown(result, command))
+    if claims_doc is not None:
+        from learngame.fsutil import write_text_atomic
+
+        Path(claims_doc).parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(claims_doc, claims_markdown(result, command))
     if doc is not None:
+        from learngame.fsutil import write_marked_block
+
         doc = Path(doc)
+        why = doc_problem(doc)
+        if why is not None:
+            raise ValueError(f"--doc: {why}")
         fig_dir = doc.parent / "figures" / doc.stem
-        if fig_dir.exists():
-            shutil.rmtree(fig_dir)
+        for old in (fig_dir.rglob("*") if fig_dir.is_dir() else ()):  # only figures of an earlier report go
+            if old.is_file() and old.suffix in FIGURE_SUFFIXES:
+                old.unlink()
         if (run.root / "figures").is_dir():
-            shutil.copytree(run.root / "figures", fig_dir)
+            shutil.copytree(run.root / "figures", fig_dir, dirs_exist_ok=True)
         prefix = os.path.relpath(fig_dir, doc.parent).replace(os.sep, "/") + "/"
-        doc.parent.mkdir(parents=True, exist_ok=True)
-        doc.write_text(markdown(result, rel, command, fig_prefix=prefix) + "\n" + STATISTICS_SECTION + "\n" + USAGE_SECTION)
+        extra = included_sections(cfg)
+        write_marked_block(doc, *DOC_MARKERS, markdown(result, rel, command, fig_prefix=prefix) + "\n"
+                           + (extra + "\n" if extra else "") + STATISTICS_SECTION + "\n" + USAGE_SECTION)
     run.finish(wall_s=result.wall_s, pairings=len(result.pairings), episodes_per_pairing=result.scenarios.E)
     return run.root
 
 
 STATISTICS_SECTION = """## Statistics
 
+All of it is `learngame/evaluation/stats.py` (tested against independent implementations in
+`tests/test_stats.py`); `distill --evaluate`, `finetune --evaluate` and `simulate --episodes` use the same code.
+
 - **Paired design.** One table of episodes (scenario x true-rho draw) is played by every pairing: the same
   initial positions, nominal obstacle, risk weight (unless a pursuer entry overrides it) and TRUE obstacle.
   Differences between two strategies are computed episode by episode.
-- **Rates.** 95% Wilson score interval (`scipy.stats.binomtest(k, n).proportion_ci(method="wilson")`). The K
-  draws of one scenario are correlated (same start, same nominal obstacle), so the interval is taken at the
-  effective sample size `n / DEFF`, with Kish's design effect `DEFF = 1 + (K - 1) ICC` and the intra-scenario
-  correlation `ICC` from a one-way ANOVA of the outcome indicator over scenarios (clamped at 0; `K = 1` gives
-  the plain interval). With complete within-scenario agreement the interval is that of `S` independent games.
-- **Paired differences** (learned vs expert, deception gain, value of information): the difference of rates
-  with a 95% cluster-bootstrap interval: `scipy.stats.bootstrap(..., paired=True, method="BCa")` over the
-  per-scenario mean outcomes, i.e. whole scenarios are resampled with their K draws. The exact McNemar test
-  (`binomtest` of the discordant episodes at 1/2) is listed too; it treats episodes as independent, so for
-  `K > 1` its p-value is optimistic, and the bootstrap interval is the one to read.
+- **Clusters.** The K draws of one scenario are correlated (same start, same nominal obstacle). The design
+  effect of a mean is its cluster-robust variance (scenarios as clusters) over its variance under
+  independence (Rao and Scott; the estimator of statsmodels' `cov_type="cluster"`), clamped to [1, K].
+  **Zero/all-event rule:** where there is no variation to estimate it from (a rate with no events or only
+  events; a difference with no discordant pairs or all of them one way) the design effect is K, i.e. the
+  interval is taken at the effective sample size **n = S scenarios**, not S K.
+- **Rates.** 95% Wilson score interval at the effective counts `k / DEFF` of `n / DEFF`.
+- **Paired differences** (a - b of an outcome's rate; deception gain; value of information): **Tango's
+  score interval** (Tango 1998, unconditional: it does not condition on the number of discordant pairs) on
+  the Rao-Scott effective table (every count divided by the design effect of the per-episode difference),
+  and the **exact McNemar p** for every outcome shown (two-sided binomial tail of the discordant pairs at 1/2,
+  at the effective counts when DEFF > 1). With no discordant pairs the table says **no discordant pairs**
+  instead of an interval.
+- **Multiplicity.** The comparisons marked `family: confirmatory` in the suite form the report's family:
+  every (comparison, opponent, outcome) hypothesis gets **Holm's adjusted p** over the whole family
+  (statsmodels `multipletests`); both p are shown. Every other table is labelled exploratory.
+- **Equivalence** claims (a comparison with `equivalence_margin`) are tested by **TOST**: two one-sided
+  Tango score tests at -margin and +margin; the claims table shows the 90% interval and the TOST p.
+- **Scores that are not one boolean** (the net deception gain, a difference of differences; the RCS exposure)
+  get a cluster-robust t interval over scenarios (S - 1 degrees of freedom).
 - **Risk** ("RCS exposure"): `sum_k vec(S_gamma)^T Q_ref vec(S_gamma) dt` over the pursuer's decisions, with
   `S_gamma` at his actual positions under the NOMINAL obstacle (eq. risk_measure, `learngame.game.sensitivity`)
   and `Q_ref = diag(uncertain parameters of the scenario)`, so pursuers with any Q are scored on one scale.
@@ -339,7 +529,8 @@ STATISTICS_SECTION = """## Statistics
 
 USAGE_SECTION = """## Using the harness
 
-    learngame evaluate --config configs/eval/default.yaml --out runs/eval      # this page's suite
+    learngame evaluate --config configs/eval/default.yaml --out runs/eval-default --doc docs/evaluation.md \\
+        --claims docs/claims.md --no-progress                                  # this page and docs/claims.md
     learngame evaluate --quick --out runs/eval-quick                            # seconds (cheap strategies)
     learngame evaluate --config configs/eval/full.yaml --workers 2              # the full design (hours today)
     learngame evaluate --quick --pursuers "pure_pursuit,ckpt=checkpoint:checkpoints/pursuer_risk_dagger.pt@Q=1" \\
@@ -355,7 +546,15 @@ res.comparisons, res.deception, res.information, res.latency  # the paired analy
 
 - **Suites** (`configs/eval/*.yaml`, `learngame.evaluation.config.EvalSuiteConfig`): `pursuers` / `evaders` are
   entries `{name, strategy, settings, Q, uncertainty}`; `blocks` are cross products of entry names (the first
-  is the cross-play matrix); `comparisons`, `deception` and `information` name the paired analyses.
+  is the cross-play matrix); `comparisons`, `deception` and `information` name the paired analyses. A
+  comparison's `family: confirmatory` puts its `outcomes` against its `opponents` into the report's family
+  (Holm; docs/claims.md, with its `claim` text); `equivalence_margin` makes them TOST equivalence claims.
+  `include_docs` names generated pages included as sections (e.g. `docs/expert_stalls.md`). `shield` pairs a
+  `shielded:<spec>` entry with its unshielded twin (`{player, shielded, base, expert, opponents,
+  claim_opponents}`): the *Safety shield* section (docs/shield.md).
+- **The same harness behind the trainers.** `learngame distill --evaluate` and `learngame finetune --evaluate`
+  build a suite of sampled scenarios (`learngame.evaluation.config.sampled_suite`) and call `evaluate`:
+  the same checkpoints, scenarios and seed give the same rates as `learngame evaluate` (tested).
   `scenarios` holds the paper cases and the sampled ones, `monte_carlo` the true-rho draws.
 - **Strategy specs** on the command line: `[NAME=]SPEC[@key=value...]`, e.g. `rhc@Q=0` (P_o),
   `rhc@Q=2.5@uncertainty=rho_1+rho_2`, `deceptive@alpha_o=0.5@alpha_d=0.5`, `checkpoint:PATH`,
@@ -369,6 +568,6 @@ res.comparisons, res.deception, res.information, res.latency  # the paired analy
   (`learngame.evaluation.suite.plan_groups`): each planning expert plays all of its games of all of its
   pairings in one batch per step. `workers` spreads these rollouts over processes; the numbers do not change.
 - **Outputs.** `results.json` (everything), `results.csv` (one row per pairing), `comparisons.csv`,
-  `deception.csv`, `information.csv`, `latency.csv`, `episodes.csv` / `episodes.pt` (every game),
+  `deception.csv`, `information.csv`, `latency.csv`, `shield.csv`, `episodes.csv` / `episodes.pt` (every game),
   `report.md`, `figures/` and the run's `config.yaml` / `meta.json` (seed, versions, commit).
 """

@@ -42,8 +42,12 @@ def S_g_polar(x_p: Tensor, x_w_nom: Tensor, rho_bar: Tensor, t: Tensor | float) 
     t = torch.as_tensor(t, dtype=x_p.dtype, device=x_p.device)
     d = x_p - x_w_nom
     speed = torch.linalg.vector_norm(rho_bar, dim=-1)
-    psi = torch.atan2(rho_bar[..., 1], rho_bar[..., 0])
-    c, s = torch.cos(psi), torch.sin(psi)
+    # cos psi, sin psi of psi = atan2(rho_bar_2, rho_bar_1) as rho_bar / |rho_bar| (psi = 0 at rho_bar = 0): no
+    # transcendental functions, and exportable (ONNX Runtime has no float64 Atan)
+    moving = speed > 0
+    safe = torch.where(moving, speed, torch.ones_like(speed))
+    c = torch.where(moving, rho_bar[..., 0] / safe, torch.ones_like(speed))
+    s = torch.where(moving, rho_bar[..., 1] / safe, torch.zeros_like(speed))
     ds = 2.0 * t * (d[..., 1] * s + d[..., 0] * c)
     dpsi = 2.0 * speed * t * (d[..., 1] * c - d[..., 0] * s)
     return torch.stack([ds, dpsi], dim=-1).unsqueeze(-2)
@@ -52,10 +56,14 @@ def S_g_polar(x_p: Tensor, x_w_nom: Tensor, rho_bar: Tensor, t: Tensor | float) 
 def constraint_sensitivity(
     x_p: Tensor, x_w_nom: Tensor, rho_bar: Tensor, t: Tensor | float, polar: Tensor | bool
 ) -> Tensor:
-    """``S_g`` in the parametrisation selected per instance by ``polar [...]`` (bool)."""
+    """``S_g`` in the parametrisation selected per instance by ``polar [...]`` (bool).
+
+    Eager calls skip the polar formulas when no instance is polar; traced, compiled and exported programs
+    (TorchScript, ``torch.export``, ONNX) always evaluate both, since a data-dependent branch would be frozen
+    into them."""
     polar = torch.as_tensor(polar, device=x_p.device)
     cart = S_g_cartesian(x_p, x_w_nom, t)
-    if not bool(polar.any()):
+    if not (torch.jit.is_tracing() or torch.compiler.is_compiling()) and not bool(polar.any()):
         return cart
     pol = S_g_polar(x_p, x_w_nom, rho_bar, t)
     return torch.where(polar[..., None, None], pol, cart)

@@ -19,7 +19,6 @@ import hashlib
 import json
 import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +28,7 @@ import yaml
 from learngame.config import ConfigError, to_dict
 from learngame.runs import RunDir, _jsonable, git_commit
 
-IGNORED_ON_RESUME = ("progress",)
+IGNORED_ON_RESUME = ("progress", "logger", "tensorboard")
 """Config keys a resumed run may change (they do not affect any number)."""
 
 
@@ -45,27 +44,14 @@ def expert_source_digest() -> str:
 
 
 def atomic_save(obj: Any, path: str | Path) -> Path:
-    """``torch.save`` to a temporary file in the same folder, fsync, then rename over ``path``.
+    """``torch.save`` to ``path`` atomically and durably (:func:`learngame.fsutil.torch_save_atomic`).
 
-    A reader (or a resumed run) sees the previous complete file or the new one, never a partial one;
-    the temporary file is removed if the write fails.
+    A reader (or a resumed run) sees the previous complete file or the new one, never a partial one; a failed
+    write (a full disk) is an ``OSError`` naming the file and leaves no temporary file behind.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(obj, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
+    from learngame.fsutil import torch_save_atomic
+
+    return torch_save_atomic(obj, path)
 
 
 def _first_difference(a: Any, b: Any, prefix: str = "") -> str | None:
@@ -101,7 +87,7 @@ class TrainingRun:
             if diff is not None:
                 raise ConfigError(f"--resume: {diff}: the config differs from the one {root_dir} was started with")
             previous_meta = json.loads((root_dir / "meta.json").read_text())
-        self.dir = RunDir(name, out=out, root=root, config=config, seed=seed, device=device)
+        self.dir = RunDir(name, out=out, root=root, config=config, seed=seed, device=device, resume=resume)
         if previous_meta is not None:
             restart = {
                 "time": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -110,6 +96,7 @@ class TrainingRun:
             meta = dict(previous_meta)
             meta["resumed"] = list(previous_meta.get("resumed") or []) + [restart]
             meta["end_time"] = None
+            meta["status"] = "running"
             self.dir.meta = meta
             self.dir._write_meta()
             self.resumed = self.has_state()
@@ -172,13 +159,50 @@ class TrainingRun:
             raise ConfigError(f"--resume: cannot read {path} ({first})") from None
 
 
-def make_logger(enabled: bool, name: str, run: TrainingRun):
-    """torchrl's TensorboardLogger writing to ``<run>/tensorboard`` (``None`` unless ``enabled``)."""
-    if not enabled:
-        return None
-    try:
-        from torchrl.record.loggers.tensorboard import TensorboardLogger
+LOGGERS = ("csv", "tensorboard", "mlflow", "wandb", "none")
+"""Values of a training config's ``logger``: torchrl's loggers by ``torchrl.record.loggers.get_logger`` name."""
+_LOGGER_PACKAGES = {"tensorboard": "tensorboard", "mlflow": "mlflow", "wandb": "wandb"}
 
-        return TensorboardLogger(exp_name=name, log_dir=str(run.path("tensorboard")))
+
+def validate_logger(kind: str, prefix: str = "logger") -> None:
+    """``kind`` must be one of :data:`LOGGERS` (one line naming the key otherwise)."""
+    if kind not in LOGGERS:
+        raise ConfigError(f"{prefix}: unknown logger {kind!r}; choose from {', '.join(LOGGERS)}")
+
+
+def make_logger(kind: str | bool, name: str, run: TrainingRun, tensorboard: bool = False):
+    """The run's scalar logger through torchrl's logger interface (``torchrl.record.loggers.get_logger``).
+
+    ``kind``: ``"csv"`` (the default of the training configs; ``<run>/logs/<name>/scalars/*.csv``),
+    ``"tensorboard"`` (``<run>/tensorboard``), ``"mlflow"`` (tracking URI ``<run>/mlruns`` unless
+    ``MLFLOW_TRACKING_URI`` is set), ``"wandb"`` (offline, in ``<run>/logs``) or ``"none"``. The legacy
+    ``tensorboard: true`` (or a bool ``kind``) selects TensorBoard. A logger whose package is missing is a
+    one-line error naming the package, at the start of the run. Returns ``None`` for ``"none"``.
+    """
+    key = "logger"
+    if isinstance(kind, bool):  # the former make_logger(enabled, ...) signature
+        kind, key = ("tensorboard" if kind else "none"), "tensorboard"
+    if tensorboard:
+        kind, key = "tensorboard", "tensorboard"
+    validate_logger(kind)
+    if kind == "none":
+        return None
+    pkg = _LOGGER_PACKAGES.get(kind)
+    if pkg is not None:
+        import importlib.util
+
+        if importlib.util.find_spec(pkg) is None:
+            what = "needs" if key == kind else f"{kind} needs"
+            raise ConfigError(f"{key}: {what} the {pkg} package (pip install {pkg})")
+    from torchrl.record.loggers import get_logger
+
+    log_dir = run.path("tensorboard" if kind == "tensorboard" else "logs")
+    kwargs: dict[str, Any] = {}
+    if kind == "mlflow":
+        kwargs["mlflow_kwargs"] = {"tracking_uri": os.environ.get("MLFLOW_TRACKING_URI") or run.path("mlruns").as_uri()}
+    elif kind == "wandb":
+        kwargs["wandb_kwargs"] = {"offline": True, "save_dir": str(log_dir)}
+    try:
+        return get_logger(kind, str(log_dir), name, **kwargs)
     except ImportError as e:
-        raise ConfigError(f"tensorboard: needs the tensorboard package ({e})") from None
+        raise ConfigError(f"logger: {kind}: {e}") from None
