@@ -357,8 +357,9 @@ def bench_agreement(game: str, n: int, N: int, seed: int, peers: dict, progress:
 # ------------------------------------------------------------------------------------------------
 
 
-def bench_inner(game: str, M: int, N: int, seed: int, peers: dict, fixtures: Path | None, progress: bool,
-                families: tuple[str, ...] = FAMILIES) -> dict:
+def inner_instances(game: str, M: int, N: int, seed: int, families: tuple[str, ...]):
+    """``M`` held-out inner instances of ``game``: the peers' options, the instance set, its numpy problems, the
+    expert's starts ``[M, K, N]`` and the expert's (torch) problem."""
     opts = PeerOptions(N=N)
     n_starts = 9 if game == "E_d" else opts.n_starts
     s = sample_inner(game, M, N, seed, families)
@@ -366,6 +367,12 @@ def bench_inner(game: str, M: int, N: int, seed: int, peers: dict, fixtures: Pat
     starts = np.stack([expert_starts(probs[m], s.base_heading(m), n_starts) for m in range(M)])
     tp = adapter.torch_inner_problem(game, adapter.to_tensordict(s.info),
                                      None if s.target is None else torch.as_tensor(s.target), opts)
+    return opts, s, probs, starts, tp
+
+
+def bench_inner(game: str, M: int, N: int, seed: int, peers: dict, fixtures: Path | None, progress: bool,
+                families: tuple[str, ...] = FAMILIES) -> dict:
+    opts, s, probs, starts, tp = inner_instances(game, M, N, seed, families)
     t0 = time.perf_counter()
     tr = adapter.torch_inner_solve(tp, starts, opts)
     t_torch = time.perf_counter() - t0
@@ -445,13 +452,7 @@ def bench_inner(game: str, M: int, N: int, seed: int, peers: dict, fixtures: Pat
 
 def bench_methods(game: str, M: int, N: int, seed: int, reps: int, families: tuple[str, ...] = FAMILIES) -> dict:
     """``trust_region`` vs ``line_search`` on ``M`` held-out inner instances of ``game``, the expert's starts."""
-    opts = PeerOptions(N=N)
-    n_starts = 9 if game == "E_d" else opts.n_starts
-    s = sample_inner(game, M, N, seed, families)
-    probs = [s.problem(m, opts) for m in range(M)]
-    starts = np.stack([expert_starts(probs[m], s.base_heading(m), n_starts) for m in range(M)])
-    tp = adapter.torch_inner_problem(game, adapter.to_tensordict(s.info),
-                                     None if s.target is None else torch.as_tensor(s.target), opts)
+    opts, s, probs, starts, tp = inner_instances(game, M, N, seed, families)
     methods = ("trust_region", "line_search")
     res, secs = {}, {m: [] for m in methods}
     for _ in range(reps):  # interleaved repetitions (the first also loads the compiled kernels)
