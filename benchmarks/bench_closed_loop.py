@@ -35,8 +35,8 @@ sys.path.insert(0, str(REPO))
 from benchmarks.peers import adapter  # noqa: E402
 from benchmarks.peers.peer_strategy import PeerStrategy  # noqa: E402
 from benchmarks.peers.stats import fmt, rate_ci, ratio_ci  # noqa: E402
-from learngame.config import load_game_config  # noqa: E402
-from learngame.scenario import scenario_params  # noqa: E402
+from learngame.game.config import load_game_config  # noqa: E402
+from learngame.game.scenario import scenario_params  # noqa: E402
 from learngame.simulate import simulate, summarize  # noqa: E402
 from learngame.strategies.base import Strategy  # noqa: E402
 

@@ -37,13 +37,13 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from learngame.config import DistributionConfig, ScenarioConfig  # noqa: E402
+from learngame.game.config import DistributionConfig, ScenarioConfig  # noqa: E402
+from learngame.game.info import evader_info, pursuer_info  # noqa: E402
 from learngame.game.referee import initial_state, referee_step  # noqa: E402
-from learngame.info import evader_info, pursuer_info  # noqa: E402
+from learngame.game.scenario import sample_params  # noqa: E402
 from learngame.policies import HeadingPolicy, PolicyConfig, PolicyStrategy, feature_dim, load_policy  # noqa: E402
 from learngame.policies.fast import FastPolicy  # noqa: E402
 from learngame.policies.packing import pack_info  # noqa: E402
-from learngame.scenario import sample_params  # noqa: E402
 from learngame.strategies.base import Flee, PurePursuit  # noqa: E402
 from learngame.strategies.registry import make_strategy  # noqa: E402
 

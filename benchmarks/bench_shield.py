@@ -34,9 +34,9 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from learngame.config import DistributionConfig, ScenarioConfig  # noqa: E402
+from learngame.game.config import DistributionConfig, ScenarioConfig  # noqa: E402
+from learngame.game.scenario import sample_params  # noqa: E402
 from learngame.rollout import Record, rollout  # noqa: E402
-from learngame.scenario import sample_params  # noqa: E402
 from learngame.shield.geometry import lookahead_model, project_heading, unit  # noqa: E402
 from learngame.shield.strategy import ShieldedStrategy, ShieldSettings  # noqa: E402
 from learngame.strategies.base import Flee, PurePursuit, Strategy  # noqa: E402

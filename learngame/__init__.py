@@ -18,10 +18,10 @@ __version__ = "0.1.0"
 from learngame import envs as envs  # noqa: E402  (registers the gymnasium ids; torch stays unloaded)
 
 _LAZY = {
-    "load_game_config": "learngame.config",
+    "load_game_config": "learngame.game.config",
     "make_strategy": "learngame.strategies.registry",
-    "small_tensor_threads": "learngame.threads",
-    "set_loop_threads": "learngame.threads",
+    "small_tensor_threads": "learngame.infra.threads",
+    "set_loop_threads": "learngame.infra.threads",
     "PursuitEvasionEnv": "learngame.envs.game_env",
     "evaluate": "learngame.evaluation",
 }

@@ -5,7 +5,7 @@ too large for this machine) and OS errors (a full disk, a read-only folder: the 
 one line on stderr and exit with status 2; Ctrl-C prints one line and exits with 130. There is no traceback
 unless ``LEARNGAME_DEBUG=1``. A run directory of a failed or interrupted command says so in its
 ``meta.json`` (``status``), or is removed when nothing but its config had been written
-(:func:`learngame.runs.fail_active`).
+(:func:`learngame.infra.runs.fail_active`).
 
 Start-up stays cheap: this module imports neither torch nor any command module. ``learngame --help`` lists
 the commands from :data:`COMMANDS`; only the command that runs (or whose ``--help`` is asked for) is
@@ -21,8 +21,10 @@ import importlib.util
 import os
 import sys
 
-from learngame.config import ConfigError, one_line
-from learngame.scale import ChunkFailedError  # no Ray import: learngame.scale loads Ray only for --backend ray
+from learngame.infra.config import ConfigError, one_line
+from learngame.infra.scale import (
+    ChunkFailedError,  # no Ray import: learngame.infra.scale loads Ray only for --backend ray
+)
 
 DESCRIPTION = (
     "learngame: learned strategies for the pursuit-evasion game with an uncertain moving obstacle "
@@ -113,7 +115,7 @@ def _set_threads(requested: int | None) -> None:
     else:
         os.environ["OMP_NUM_THREADS"] = str(n)
     if requested is not None:
-        from learngame.threads import set_loop_threads
+        from learngame.infra.threads import set_loop_threads
 
         set_loop_threads(n)  # the library's tiny-tensor loops follow an explicit request too
 
@@ -150,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except RuntimeError as e:
         done = runs.fail_active(e)
-        from learngame.fsutil import is_torch_write_failure
+        from learngame.infra.fsutil import is_torch_write_failure
 
         if os.environ.get("LEARNGAME_DEBUG") or not is_torch_write_failure(e):
             raise

@@ -22,7 +22,7 @@ import math
 import os
 from typing import Any
 
-from learngame.config import ConfigError
+from learngame.infra.config import ConfigError
 
 MEMORY_FRACTION = 0.8
 """Share of the currently available memory a run may plan to use."""

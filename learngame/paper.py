@@ -3,7 +3,7 @@
 Each case names its config under ``configs/paper/``, the outcome the paper states for it and the snapshot
 times of its figure caption. :func:`run_case` plays one case under the shared referee and measures what
 the reproduction table reports; :func:`run_cases` runs a list of cases one after another into a
-:class:`learngame.runs.RunDir` (table, JSON metrics, snapshot figures).
+:class:`learngame.infra.runs.RunDir` (table, JSON metrics, snapshot figures).
 
 Outcomes (``paper_outcome`` and ``outcome``) use the referee's names everywhere, as ``simulate`` does
 (:data:`learngame.game.events.EVENTS`): ``capture``, ``pursuer_collision``, ``evader_collision``,
@@ -27,11 +27,12 @@ from typing import Any
 import torch
 from tensordict import TensorDict
 
-from learngame.config import ConfigError, GameConfig, load_game_config
+from learngame.game.config import GameConfig, load_game_config
 from learngame.game.dynamics import nominal_obstacle
 from learngame.game.events import EVENTS, Outcome
-from learngame.resources import data_dir
-from learngame.scenario import dtype_of, scenario_params
+from learngame.game.scenario import dtype_of, scenario_params
+from learngame.infra.config import ConfigError
+from learngame.infra.resources import data_dir
 from learngame.simulate import simulate, summarize
 from learngame.strategies.base import Strategy
 from learngame.strategies.registry import make_strategy
@@ -106,12 +107,6 @@ def load_case_config(case: PaperCase, overrides: Sequence[str] = (), mode: str |
     if mode is not None:
         ov.append(f"scenario.event_mode={mode}")
     return load_game_config(case.path, ov)
-
-
-def classify(code: int) -> str:
-    """Referee outcome code -> its name (``running`` for a game still going)."""
-    code = int(Outcome(int(code)))
-    return EVENTS[code - 1] if code > 0 else "running"
 
 
 class Instrumented(Strategy):
@@ -286,7 +281,7 @@ def run_case(
     final = traj[0, -1]
     return CaseResult(
         case=case,
-        outcome=classify(int(final["outcome"])),
+        outcome=Outcome.name_of(final["outcome"]),
         t_end=row["t_end"],
         min_clearance_pursuer=row["min_clearance_pursuer"],
         min_clearance_evader=row["min_clearance_evader"],
@@ -540,7 +535,7 @@ def parameter_table(cases: Sequence[PaperCase] = CASES) -> str:
 
 def doc_markers(tag: str = "main") -> tuple[str, str]:
     """HTML comments delimiting the generated block ``tag`` in a markdown file."""
-    from learngame.fsutil import doc_markers as markers
+    from learngame.infra.fsutil import doc_markers as markers
 
     return markers("reproduce-paper", tag)
 
@@ -549,15 +544,15 @@ def update_doc(path: str | Path, block: str, tag: str = "main") -> Path:
     """Replace the text between the ``tag`` markers in ``path`` by ``block``; a new file gets just the block.
 
     An existing file without the markers is refused (``ValueError``), never appended to or rewritten
-    (:func:`learngame.fsutil.write_marked_block`)."""
-    from learngame.fsutil import write_marked_block
+    (:func:`learngame.infra.fsutil.write_marked_block`)."""
+    from learngame.infra.fsutil import write_marked_block
 
     return write_marked_block(path, *doc_markers(tag), block)
 
 
 def update_doc_blocks(path: str | Path, blocks: dict[str, str]) -> Path:
     """:func:`update_doc` for several tags at once; a new file gets every block, in this order."""
-    from learngame.fsutil import write_text_atomic
+    from learngame.infra.fsutil import write_text_atomic
 
     path = Path(path)
     why = doc_problem(path, list(blocks))
@@ -574,7 +569,7 @@ def update_doc_blocks(path: str | Path, blocks: dict[str, str]) -> Path:
 
 def doc_problem(path: str | Path, tags: Sequence[str]) -> str | None:
     """Why ``--doc path`` would be refused for these tags (checked before any case runs)."""
-    from learngame.fsutil import marked_block_problem
+    from learngame.infra.fsutil import marked_block_problem
 
     for tag in tags:
         why = marked_block_problem(path, *doc_markers(tag))
@@ -593,7 +588,7 @@ def run_cases(
     progress: bool = False,
     log: Any = None,
 ) -> list[CaseResult]:
-    """Run ``cases`` one at a time into ``run_dir`` (a :class:`learngame.runs.RunDir`).
+    """Run ``cases`` one at a time into ``run_dir`` (a :class:`learngame.infra.runs.RunDir`).
 
     Writes ``configs/<case>.yaml`` (resolved), ``figures/<case>.png``, ``table.md`` and
     ``metrics.{csv,json}``; returns the results in order.

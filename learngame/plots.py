@@ -23,7 +23,7 @@ The legend lists only what was drawn. Functions:
 
 The ``*_figure`` functions return the :class:`~matplotlib.figure.Figure` (tests inspect its artists); the
 ``plot_*`` functions save it and return the path. Figures read the trajectory TensorDict of
-:func:`learngame.simulate.simulate` (batch ``[B, T + 1]``) and the params TensorDict of :mod:`learngame.scenario`.
+:func:`learngame.simulate.simulate` (batch ``[B, T + 1]``) and the params TensorDict of :mod:`learngame.game.scenario`.
 """
 
 from __future__ import annotations
@@ -37,6 +37,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch
+
+from learngame.game.events import Outcome
 
 PURSUER_COLOR = "blue"
 EVADER_COLOR = "red"
@@ -70,7 +72,7 @@ def _new_figure(width: float, height: float, dpi: int = 100, layout: str | None 
 
 
 def _save(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
-    from learngame.fsutil import save_figure
+    from learngame.infra.fsutil import save_figure
 
     return save_figure(fig, path, dpi=dpi, bbox_inches="tight")  # atomic; a full disk names the file
 
@@ -84,9 +86,9 @@ def risk_setting(params: Any, index: int = 0) -> tuple[np.ndarray, tuple[str, ..
     """The pursuer's ``Q`` restricted to his uncertain parameters, and their names, for episode ``index``.
 
     ``params["Q"]`` is the ``2 x 2`` matrix over ``(rho_1, rho_2)`` or ``(speed, heading)`` with zero rows
-    for certain parameters (:meth:`learngame.config.ScenarioConfig.Q_matrix`); ``Q = 0`` gives ``((), ())``.
+    for certain parameters (:meth:`learngame.game.config.ScenarioConfig.Q_matrix`); ``Q = 0`` gives ``((), ())``.
     """
-    from learngame.config import CARTESIAN, POLAR
+    from learngame.game.config import CARTESIAN, POLAR
 
     Q = _np(params["Q"][index])
     space = POLAR if bool(params["polar"][index]) else CARTESIAN
@@ -153,12 +155,6 @@ def _episode(traj: Any, params: Any, index: int) -> dict[str, Any]:
     ep["x_w0"] = _np(params["x_w0"][index])
     ep["params"] = params[index : index + 1]
     return ep
-
-
-def _outcome_name(code: int) -> str:
-    from learngame.game.events import EVENTS
-
-    return EVENTS[code - 1] if code > 0 else "running"
 
 
 def _episode_limits(ep: dict[str, Any], margin: float = 0.3) -> tuple[float, float, float, float]:
@@ -267,7 +263,7 @@ def _draw_scene(
 
 def _event_point(ep: dict[str, Any]) -> np.ndarray | None:
     """Where the game's event happened (the pursuer for capture and his collision, the evader for hers)."""
-    name = _outcome_name(ep["outcome"])
+    name = Outcome.name_of(ep["outcome"])
     if name in ("capture", "pursuer_collision"):
         return ep["x_p"][-1]
     if name == "evader_collision":
@@ -291,7 +287,7 @@ def _legend_handles(drawn: set[str], ep: dict[str, Any] | None = None) -> list[A
     ]
     handles = [h for name, h in entries if name in drawn]
     if "event" in drawn and ep is not None:
-        label = f"{_outcome_name(ep['outcome'])} at t = {ep['t'][-1]:.2f} {TIME_UNIT}"
+        label = f"{Outcome.name_of(ep['outcome'])} at t = {ep['t'][-1]:.2f} {TIME_UNIT}"
         handles.append(Line2D([], [], color=EVENT_COLOR, marker="*", ms=11, lw=0, label=label))
     return handles
 
@@ -349,7 +345,7 @@ def _risk_fields(ep: dict[str, Any], ks: Sequence[int], limits: Sequence[float],
 
 
 def _default_title(ep: dict[str, Any]) -> str:
-    return f"{_outcome_name(ep['outcome'])} at t = {ep['t'][-1]:.2f} {TIME_UNIT}"
+    return f"{Outcome.name_of(ep['outcome'])} at t = {ep['t'][-1]:.2f} {TIME_UNIT}"
 
 
 def _risk_colorbar(fig: Figure, image: Any, axes: Any) -> None:
@@ -465,7 +461,7 @@ def episode_gif(
         for k, field in zip(ks, fields):
             ax.clear()
             _draw_sample(ax, ep, k, limits, field, vmax)
-            ax.set_title(f"t = {ep['t'][k]:.1f} {TIME_UNIT}" + (f"  {_outcome_name(ep['outcome'])}" if k == n - 1
+            ax.set_title(f"t = {ep['t'][k]:.1f} {TIME_UNIT}" + (f"  {Outcome.name_of(ep['outcome'])}" if k == n - 1
                                                                 else ""), fontsize=9)
             writer.grab_frame()
     return path
@@ -537,7 +533,7 @@ def rcs_norm_field(
     dropped. It does not depend on ``Q``.
 
     Args:
-        scenario_cfg: a :class:`learngame.config.ScenarioConfig`.
+        scenario_cfg: a :class:`learngame.game.config.ScenarioConfig`.
         t: time since ``t_0`` (the field scales with ``t``; it vanishes at ``t = 0``).
         grid: points per axis (odd, so the axes through the centre lie on the grid).
         half_width: half side of the square window; default ``4 r_o``.
@@ -549,7 +545,7 @@ def rcs_norm_field(
     """
     import torch
 
-    from learngame.config import CARTESIAN, POLAR
+    from learngame.game.config import CARTESIAN, POLAR
     from learngame.game.dynamics import constraint_g, nominal_obstacle
     from learngame.game.sensitivity import pursuer_rcs
 
@@ -597,7 +593,7 @@ def _model_label(names: Sequence[str]) -> str:
 
 def compare_models(scenario_cfg: Any) -> list[tuple[str, ...]]:
     """Fig. RCS_norm's two cases in the scenario's parametrisation: both components vs the first one."""
-    from learngame.config import CARTESIAN, POLAR
+    from learngame.game.config import CARTESIAN, POLAR
 
     space = POLAR if scenario_cfg.polar else CARTESIAN
     return [tuple(space), (space[0],)]

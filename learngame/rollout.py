@@ -30,12 +30,10 @@ from tensordict import TensorDict
 from torch import Tensor
 
 from learngame.game.events import Outcome
+from learngame.game.info import PLAYERS, info_for
 from learngame.game.referee import STATE_KEYS, check_strategy_action, initial_state, obstacles, referee_step
-from learngame.info import info_for
+from learngame.infra.threads import small_tensor_threads
 from learngame.strategies.base import Strategy
-from learngame.threads import small_tensor_threads
-
-PLAYERS = ("pursuer", "evader")
 
 VIEW_KEYS = ("Q", "polar", "rho_bar")
 """Params a player's *view* may change relative to the true scenario: the pursuer's own risk settings
@@ -254,7 +252,7 @@ def rollout(
     observers: Sequence[Observer] = (),
     progress: bool | str | object = False,
 ) -> Rollout:
-    """Play the ``B`` games of ``params`` (``[B]``, :mod:`learngame.scenario`) until every one has ended.
+    """Play the ``B`` games of ``params`` (``[B]``, :mod:`learngame.game.scenario`) until every one has ended.
 
     Args:
         params: the true scenarios; the referee and the evader's information set read them.

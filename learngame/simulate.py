@@ -5,11 +5,11 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict
 
-from learngame.game.events import EVENTS
+from learngame.game.events import Outcome
 from learngame.game.referee import STATE_KEYS, check_strategy_action
+from learngame.infra.threads import small_tensor_threads
 from learngame.rollout import Record, max_steps, rollout
 from learngame.strategies.base import Strategy
-from learngame.threads import small_tensor_threads
 
 __all__ = ["act_running", "max_steps", "simulate", "summarize"]
 
@@ -81,7 +81,7 @@ def summarize(traj: TensorDict) -> list[dict]:
     cols = {k: final[k].tolist() for k in ("outcome", "t", "clear_p", "clear_e", "step")}  # one transfer per key
     return [
         {
-            "outcome": EVENTS[code - 1] if code > 0 else "running",
+            "outcome": Outcome.name_of(code),
             "t_end": float(t),
             "min_clearance_pursuer": float(cp),
             "min_clearance_evader": float(ce),

@@ -15,7 +15,7 @@ from torch import Tensor
 
 from learngame.game.events import Outcome
 from learngame.game.referee import STATE_KEYS, initial_state, obstacles, referee_step
-from learngame.info import evader_info, info_for, pursuer_info
+from learngame.game.info import evader_info, info_for, pursuer_info
 from learngame.policies.features import evader_features, policy_inputs, pursuer_features
 from learngame.rollout import max_steps
 from learngame.strategies.base import Strategy

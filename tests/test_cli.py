@@ -19,9 +19,10 @@ import yaml
 from PIL import Image
 
 from learngame.cli import main
-from learngame.config import load_game_config, to_dict
-from learngame.runs import RunDir, load_trajectory, seed_everything
-from learngame.scenario import sample_params, scenario_params
+from learngame.game.config import load_game_config
+from learngame.game.scenario import sample_params, scenario_params
+from learngame.infra.config import to_dict
+from learngame.infra.runs import RunDir, load_trajectory, seed_everything
 from learngame.simulate import simulate, summarize
 from learngame.strategies.base import Flee, PurePursuit
 
@@ -363,7 +364,7 @@ def test_failed_distill_leaves_no_run_directory(tmp_path, monkeypatch, capsys):
 
 def test_readme_set_example_runs(tmp_path, capsys):
     """The README's override example (a paper config: its RHC players take settings such as N)."""
-    from learngame.config import ConfigError
+    from learngame.infra.config import ConfigError
 
     cfg = load_game_config(CONFIGS / "paper" / "Desensi_NoDecept_1.yaml", ["scenario.Q=0.5", "pursuer.settings.N=5"])
     assert cfg.scenario.Q == 0.5 and cfg.pursuer.settings["N"] == 5

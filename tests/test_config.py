@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from learngame.config import ConfigError, DistributionConfig, GameConfig, load_config, load_game_config
+from learngame.game.config import DistributionConfig, GameConfig, load_game_config
+from learngame.infra.config import ConfigError, load_config
 
 
 @pytest.mark.parametrize(

@@ -16,13 +16,13 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from learngame.config import ConfigError
 from learngame.evaluation.imitation import heading_error_deg, visited_states
+from learngame.game.scenario import sample_params
+from learngame.infra.config import ConfigError
 from learngame.policies.checkpoint import load_policy, read_header
 from learngame.policies.features import PURSUER_FEATURES, feature_dim
 from learngame.policies.mlp import HeadingPolicy, PolicyConfig, PolicyStrategy
 from learngame.policies.schedules import BetaScheduleConfig, ConstantBeta, ExponentialBeta, LinearBeta
-from learngame.scenario import sample_params
 from learngame.simulate import simulate
 from learngame.strategies.base import Flee, PurePursuit, Strategy
 from trainers.distill import (
@@ -364,11 +364,11 @@ def test_heading_error_matches_arccos():
 
 def test_bc_from_generated_dataset(tmp_path):
     """BC can start from a `learngame generate` dataset: its decisions become the round-0 samples."""
-    from learngame.config import GameConfig, PlayerSpec
+    from learngame.game.config import GameConfig, StrategySpec
     from trainers.generate import GenerateConfig, generate, load_dataset
 
     cfg = load_distill_config(TINY, FAST + ["dagger.rounds=0", "eval.episodes=0"])
-    game = GameConfig(scenario=cfg.scenario, pursuer=PlayerSpec("pure_pursuit"), evader=PlayerSpec("flee"),
+    game = GameConfig(scenario=cfg.scenario, pursuer=StrategySpec("pure_pursuit"), evader=StrategySpec("flee"),
                       distribution=cfg.distribution, seed=3)
     root = generate(GenerateConfig(game=game, episodes=10, batch_size=5, out=str(tmp_path / "data"), progress=False))
     steps = load_dataset(root)
@@ -377,7 +377,7 @@ def test_bc_from_generated_dataset(tmp_path):
     r0 = summary["rounds"][0]
     assert r0["n_train"] + r0["n_val"] == steps.batch_size[0]
     assert summary["epochs"][1]["train_eval_loss"] < 0.7 * summary["epochs"][0]["train_eval_loss"]
-    cfg.expert = PlayerSpec("rhc")  # the dataset's pursuer is pure pursuit, not this expert
+    cfg.expert = StrategySpec("rhc")  # the dataset's pursuer is pure pursuit, not this expert
     with pytest.raises(ConfigError, match="^dataset"):
         distill(cfg, out=tmp_path / "run2")
 
@@ -454,12 +454,12 @@ def test_paired_evaluation_reports_expert_chatter():
 
 def test_los_policy_distills_from_a_generated_dataset(tmp_path):
     """policy.features=los: features and targets are recomputed from the stored information sets."""
-    from learngame.config import GameConfig, PlayerSpec
+    from learngame.game.config import GameConfig, StrategySpec
     from trainers.generate import GenerateConfig, generate
 
     cfg = load_distill_config(TINY, FAST + ["dagger.rounds=1", "dagger.episodes=4", "eval.episodes=4",
                                             "policy.features=los", "augment_mirror=true", "epochs=40", "patience=40"])
-    game = GameConfig(scenario=cfg.scenario, pursuer=PlayerSpec("pure_pursuit"), evader=PlayerSpec("flee"),
+    game = GameConfig(scenario=cfg.scenario, pursuer=StrategySpec("pure_pursuit"), evader=StrategySpec("flee"),
                       distribution=cfg.distribution, seed=3)
     root = generate(GenerateConfig(game=game, episodes=10, batch_size=5, out=str(tmp_path / "data"), progress=False))
     cfg.dataset = str(root)

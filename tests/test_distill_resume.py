@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from learngame.config import ConfigError
+from learngame.infra.config import ConfigError
 from learngame.policies.checkpoint import load_policy
 from learngame.training.bookkeeping import TrainingRun
 from learngame.training.losses import BCLoss

@@ -13,12 +13,12 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs, step_mdp
 
 import learngame  # noqa: F401  (registers the gymnasium ids)
-from learngame.config import DistributionConfig, GameConfig, ScenarioConfig
 from learngame.envs.game_env import OBS_DIM, PursuitEvasionEnv, StrategyPolicy, policy_keys
+from learngame.game.config import DistributionConfig, GameConfig, ScenarioConfig
 from learngame.game.events import Outcome
-from learngame.info import EVADER_KEYS, PURSUER_KEYS
+from learngame.game.info import EVADER_KEYS, PURSUER_KEYS
+from learngame.game.scenario import sample_params, scenario_params
 from learngame.policies.features import FEATURE_NAMES
-from learngame.scenario import sample_params, scenario_params
 from learngame.strategies.base import Flee, PurePursuit
 
 # Independent statement of the documented reward: the pursuer's terminal reward per outcome.

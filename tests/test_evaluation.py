@@ -14,13 +14,13 @@ from scipy.stats import binomtest
 from tensordict import TensorDict
 
 from learngame.cli import main as cli_main
-from learngame.config import ConfigError
 from learngame.evaluation import EntryConfig, EvalSuiteConfig, evaluate, load_suite, parse_entry
 from learngame.evaluation import metrics as M
 from learngame.evaluation.config import BlockConfig, ComparisonConfig, GalleryConfig, LatencyConfig
 from learngame.evaluation.suite import build_pairings, build_scenarios, plan_groups, play_group, resolve_entries
 from learngame.game.events import Outcome
-from learngame.info import PURSUER_KEYS
+from learngame.game.info import PURSUER_KEYS
+from learngame.infra.config import ConfigError
 from learngame.strategies.base import PurePursuit
 from learngame.strategies.registry import register
 
@@ -357,7 +357,7 @@ def test_three_commands_print_identical_rates(tmp_path, capsys):
     and seed play the same episodes and print the same rates (one evaluation path)."""
     import yaml
 
-    from learngame.config import to_dict
+    from learngame.infra.config import to_dict
     from trainers.distill import load_distill_config
 
     tiny = ROOT / "configs" / "distill" / "tiny.yaml"

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import torch
 
-from learngame.config import ScenarioConfig
+from learngame.game.config import ScenarioConfig
 from learngame.game.events import Outcome, detect_events, first_crossing_time
 from learngame.game.referee import initial_state, referee_step
-from learngame.scenario import scenario_params
+from learngame.game.scenario import scenario_params
 
 D = torch.float64
 

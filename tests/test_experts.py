@@ -7,7 +7,6 @@ import math
 import pytest
 import torch
 
-from learngame.config import ConfigError, ScenarioConfig
 from learngame.experts.gauss_seidel import (
     GSOptions,
     evader_problem,
@@ -20,10 +19,12 @@ from learngame.experts.gauss_seidel import (
 from learngame.experts.slsqp import GAMES, random_info, random_inner_problems, reference_starts, slsqp_solve
 from learngame.experts.solver import solve_multistart
 from learngame.experts.strategies import DeceptiveSettings, RHCSettings
+from learngame.game.config import ScenarioConfig
 from learngame.game.dynamics import heading_to_velocity, rollout_positions
+from learngame.game.info import pursuer_info
+from learngame.game.scenario import scenario_params
 from learngame.game.sensitivity import rhc_risk
-from learngame.info import pursuer_info
-from learngame.scenario import scenario_params
+from learngame.infra.config import ConfigError
 from learngame.simulate import simulate, summarize
 from learngame.strategies.registry import make_strategy
 
@@ -137,8 +138,8 @@ def test_factories_validate_settings_and_respect_information_sets():
         make_strategy("evader", "deceptive", {"N": 0}, cfg)
     P = make_strategy("pursuer", "rhc", {"N": 5, "n_starts": 3}, cfg)
     params = scenario_params(cfg, 2)
+    from learngame.game.info import evader_info
     from learngame.game.referee import initial_state
-    from learngame.info import evader_info
 
     state = initial_state(params)
     with pytest.raises(ValueError, match="rho"):

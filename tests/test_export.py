@@ -11,8 +11,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from learngame.config import ConfigError
-from learngame.info import evader_info, pursuer_info
+from learngame.game.info import evader_info, pursuer_info
+from learngame.infra.config import ConfigError
+from learngame.infra.resources import resolve_checkpoint
 from learngame.policies import load_policy
 from learngame.policies.checkpoint import CheckpointError
 from learngame.policies.export import (
@@ -24,7 +25,6 @@ from learngame.policies.export import (
     load_exported,
 )
 from learngame.policies.packing import LAYOUT_VERSION, info_columns, pack_info
-from learngame.resources import resolve_checkpoint
 from learngame.simulate import simulate, summarize
 from learngame.strategies.registry import make_strategy
 from tests.test_fastpath import CHECKPOINTS, FP32_TOL, _held_out, _reference64
@@ -123,8 +123,8 @@ def test_checkpoint_specs_take_exported_files_and_shipped_names(tmp_path, onnx_p
     with pytest.raises(ConfigError, match="holds a evader policy"):
         make_strategy("pursuer", f"checkpoint:{ts}")
     # exported programs play whole games like the checkpoint they came from (same outcome)
-    from learngame.config import load_game_config
-    from learngame.scenario import scenario_params
+    from learngame.game.config import load_game_config
+    from learngame.game.scenario import scenario_params
 
     cfg = load_game_config("paper/DOC_colli")
     params = scenario_params(cfg.scenario, batch_size=1)

@@ -20,17 +20,17 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from learngame.config import DistributionConfig, ScenarioConfig
 from learngame.game import scalar as gs
+from learngame.game.config import DistributionConfig, ScenarioConfig
 from learngame.game.dynamics import constraint_g, obstacle_position
+from learngame.game.info import evader_info, pursuer_info
 from learngame.game.referee import initial_state, referee_step
+from learngame.game.scenario import sample_params
 from learngame.game.sensitivity import RELEVANCE_FUNCTIONS, S_g_cartesian, S_g_polar, pursuer_rcs, relevance, risk_rate
-from learngame.info import evader_info, pursuer_info
 from learngame.policies import HeadingPolicy, PolicyConfig, PolicyStrategy, load_policy
 from learngame.policies.fast import FastPolicy, FusedPolicy, load_fast_policy
 from learngame.policies.features import from_frame, policy_frame, policy_input_dim
 from learngame.policies.packing import info_columns, info_dim, pack_info, unpack_info
-from learngame.scenario import sample_params
 from learngame.strategies.base import Flee, PurePursuit
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -50,12 +50,12 @@ import learngame
 import trainers.dataset_store as store
 import trainers.generate as gen
 from learngame.cli import main as cli_main
-from learngame.config import ScenarioConfig
 from learngame.envs.game_env import PursuitEvasionEnv, StrategyPolicy
+from learngame.game.config import ScenarioConfig
+from learngame.game.info import evader_info, pursuer_info
 from learngame.game.referee import SPEED_RTOL, ActionError, initial_state, referee_step
-from learngame.info import evader_info, pursuer_info
+from learngame.game.scenario import scenario_params
 from learngame.policies import checkpoint as ckpt
-from learngame.scenario import scenario_params
 from learngame.simulate import simulate
 from learngame.strategies.base import Flee, PurePursuit, Strategy
 
@@ -396,7 +396,7 @@ def test_format_1_checkpoints_still_load_and_upgrade_bit_identically(tmp_path):
 SAVE_CHILD = r"""
 import sys, time
 from pathlib import Path
-import learngame.fsutil as fs
+import learngame.infra.fsutil as fs
 from learngame.policies import checkpoint as ckpt
 real = fs.write_all
 def slow(fd, data, path):
@@ -427,7 +427,7 @@ def test_checkpoint_save_killed_leaves_the_old_file_and_the_next_save_cleans_up(
 
 
 def test_checkpoint_save_on_a_full_disk_names_the_file(tmp_path, monkeypatch):
-    import learngame.fsutil as fs
+    import learngame.infra.fsutil as fs
 
     target = tmp_path / "p.pt"
     shutil.copy(SHIPPED, target)
@@ -521,7 +521,7 @@ def test_cli_reports_a_bad_strategy_in_one_line(tmp_path, capsys):
 
 
 def test_simulate_on_a_full_disk_is_one_line_naming_the_file(tmp_path, monkeypatch, capsys):
-    import learngame.fsutil as fs
+    import learngame.infra.fsutil as fs
 
     real = fs.write_all
 

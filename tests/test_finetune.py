@@ -16,13 +16,15 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from learngame.config import ConfigError, DistributionConfig, ScenarioConfig
+from learngame.game.config import DistributionConfig, ScenarioConfig
 from learngame.game.events import Outcome
+from learngame.game.scenario import sample_params
 from learngame.game.sensitivity import rhc_risk
+from learngame.game.uncertainty import TrueRhoConfig, sample_true_rho
+from learngame.infra.config import ConfigError
 from learngame.policies.checkpoint import load_policy, read_header, save_policy
 from learngame.policies.features import policy_input_dim
 from learngame.policies.mlp import HeadingPolicy, PolicyConfig, PolicyStrategy
-from learngame.scenario import sample_params
 from learngame.strategies.base import Flee, PurePursuit
 from learngame.training.diff_rollout import GameBatch, Side, clip_rows, pursuer_world, rollout_window
 from learngame.training.losses import (
@@ -33,7 +35,6 @@ from learngame.training.losses import (
     distance_to_go,
     total_loss,
 )
-from learngame.uncertainty import TrueRhoConfig, sample_true_rho
 from trainers.finetune import finetune, load_finetune_config
 
 ROOT = Path(__file__).resolve().parents[1]

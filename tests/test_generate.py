@@ -10,11 +10,11 @@ import torch
 
 import trainers.generate as gen_mod
 from learngame.cli import main as cli_main
-from learngame.config import ConfigError
 from learngame.game.events import Outcome
-from learngame.info import EVADER_KEYS, PURSUER_KEYS
+from learngame.game.info import EVADER_KEYS, PURSUER_KEYS
+from learngame.game.scenario import sample_params
+from learngame.infra.config import ConfigError
 from learngame.policies.features import evader_features, feature_dim, pursuer_features
-from learngame.scenario import sample_params
 from learngame.simulate import simulate
 from learngame.strategies.base import Flee, PurePursuit
 from trainers.generate import generate, load_dataset, load_episodes, load_generate_config, read_manifest

@@ -5,10 +5,10 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict
 
-from learngame.config import ScenarioConfig
+from learngame.game.config import ScenarioConfig
+from learngame.game.info import EVADER_KEYS, PURSUER_KEYS, evader_info, pursuer_info
 from learngame.game.referee import initial_state
-from learngame.info import EVADER_KEYS, PURSUER_KEYS, evader_info, pursuer_info
-from learngame.scenario import scenario_params
+from learngame.game.scenario import scenario_params
 from learngame.simulate import simulate, summarize
 from learngame.strategies.base import Flee, PurePursuit, Strategy
 

@@ -6,7 +6,7 @@ import importlib.util
 
 import pytest
 
-from learngame.config import ConfigError
+from learngame.infra.config import ConfigError
 from learngame.training.bookkeeping import LOGGERS, TrainingRun, make_logger, validate_logger
 
 

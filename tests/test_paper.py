@@ -11,12 +11,11 @@ import torch
 import yaml
 
 from learngame.cli import main
-from learngame.config import ConfigError
+from learngame.infra.config import ConfigError
 from learngame.paper import (
     CASES,
     CONFIG_DIR,
     Instrumented,
-    classify,
     doc_markers,
     get_case,
     load_case_config,
@@ -150,12 +149,12 @@ def test_deceptive_cases_share_the_common_parameters(name):
 
 def test_one_outcome_vocabulary():
     """The paper's cases, the table and simulate all use the referee's outcome names."""
-    from learngame.game.events import EVENTS
+    from learngame.game.events import EVENTS, Outcome
+    from learngame.game.scenario import scenario_params
     from learngame.paper import OUTCOMES, PAPER_WORDING
     from learngame.plots import game_label
-    from learngame.scenario import scenario_params
 
-    assert [classify(i) for i in range(5)] == ["running", *EVENTS]
+    assert [Outcome.name_of(i) for i in range(5)] == ["running", *EVENTS]
     assert OUTCOMES == EVENTS and set(PAPER_WORDING) == set(EVENTS)
     assert PAPER_WORDING["timeout"] == "stuck in a local minimum"
     for c in CASES:
@@ -205,8 +204,8 @@ class _WithStats(PurePursuit):
 
 
 def test_instrumented_reads_last_stats():
+    from learngame.game.scenario import scenario_params
     from learngame.paper import _first_key
-    from learngame.scenario import scenario_params
     from learngame.simulate import simulate
     from learngame.strategies.base import Flee
 

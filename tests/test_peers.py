@@ -142,9 +142,9 @@ def test_casadi_ipopt_agrees_with_numpy_peer():
 
 def test_peer_strategy_plays_like_the_expert_in_simulate():
     from benchmarks.peers.peer_strategy import PeerStrategy
-    from learngame.config import load_game_config
-    from learngame.info import pursuer_info
-    from learngame.scenario import scenario_params
+    from learngame.game.config import load_game_config
+    from learngame.game.info import pursuer_info
+    from learngame.game.scenario import scenario_params
     from learngame.simulate import simulate
 
     cfg = load_game_config(Path(__file__).resolve().parents[1] / "configs" / "paper" / "DOC_colli.yaml",

@@ -11,9 +11,9 @@ pytest.importorskip("pettingzoo")
 
 from pettingzoo.test import parallel_api_test  # noqa: E402
 
-from learngame.config import DistributionConfig, ScenarioConfig  # noqa: E402
 from learngame.envs.game_env import PursuitEvasionEnv  # noqa: E402
 from learngame.envs.pettingzoo_env import PursuitEvasionParallelEnv  # noqa: E402
+from learngame.game.config import DistributionConfig, ScenarioConfig  # noqa: E402
 from learngame.policies.packing import info_columns, pack_info  # noqa: E402
 
 

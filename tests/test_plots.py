@@ -10,8 +10,9 @@ import torch
 from PIL import Image
 from tensordict import TensorDict
 
-from learngame.config import load_game_config
+from learngame.game.config import load_game_config
 from learngame.game.dynamics import rollout_positions
+from learngame.game.scenario import scenario_params
 from learngame.game.sensitivity import pursuer_rcs
 from learngame.plots import (
     compare_models,
@@ -22,7 +23,6 @@ from learngame.plots import (
     rcs_norm_field,
     render_frame,
 )
-from learngame.scenario import scenario_params
 from learngame.simulate import simulate
 from learngame.strategies.base import Flee, PurePursuit
 

@@ -12,9 +12,11 @@ import torch
 from tensordict import TensorDict
 
 import learngame
-from learngame.config import ConfigError, DistributionConfig, ScenarioConfig
+from learngame.game.config import DistributionConfig, ScenarioConfig
+from learngame.game.info import EVADER_KEYS, PURSUER_KEYS, evader_info, pursuer_info
 from learngame.game.referee import initial_state, referee_step
-from learngame.info import EVADER_KEYS, PURSUER_KEYS, evader_info, pursuer_info
+from learngame.game.scenario import sample_params
+from learngame.infra.config import ConfigError
 from learngame.policies import (
     CheckpointError,
     HeadingPolicy,
@@ -30,7 +32,6 @@ from learngame.policies import (
     save_policy,
 )
 from learngame.policies import checkpoint as ckpt_mod
-from learngame.scenario import sample_params
 from learngame.simulate import simulate
 from learngame.strategies.base import Flee, PurePursuit
 from learngame.strategies.registry import make_strategy

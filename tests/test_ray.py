@@ -23,7 +23,7 @@ import torch
 
 import trainers.generate as gen_mod
 from learngame.cli import main as cli_main
-from learngame.scale import Backend, ChunkFailedError, run_chunks
+from learngame.infra.scale import Backend, ChunkFailedError, run_chunks
 from trainers.generate import generate, load_dataset, load_episodes, load_generate_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -193,7 +193,7 @@ def test_evaluate_on_ray_equals_local(ray_backend, monkeypatch):
 
 def test_backend_ray_without_ray_installed_fails_with_one_line(tmp_path, monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` now raises ImportError
-    monkeypatch.delitem(sys.modules, "learngame.scale.ray_backend", raising=False)
+    monkeypatch.delitem(sys.modules, "learngame.infra.scale.ray_backend", raising=False)
     for argv in (["generate", "--config", str(CONFIG), "--out", str(tmp_path / "d"), *sum((["--set", s] for s in CHEAP), [])],
                  ["distill", "--config", str(ROOT / "configs" / "distill" / "tiny.yaml"), "--out", str(tmp_path / "r")],
                  ["evaluate", "--quick", "--out", str(tmp_path / "e")]):

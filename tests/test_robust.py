@@ -22,12 +22,12 @@ from pathlib import Path
 import pytest
 import torch
 
-import learngame.fsutil as fs
+import learngame.infra.fsutil as fs
 import trainers.dataset_store as store
 import trainers.generate as gen
 from learngame import runs
 from learngame.cli import main
-from learngame.config import ConfigError
+from learngame.infra.config import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "configs"
@@ -313,7 +313,7 @@ def test_work_bounds_are_checked_before_work_starts(argv, key, what, tmp_path, c
 
 
 def test_max_hours_raises_the_time_limit(capsys):
-    from learngame.config import load_game_config
+    from learngame.game.config import load_game_config
     from learngame.limits import check_simulate
 
     cfg = load_game_config(CONFIGS / "paper" / "DOC_colli.yaml", ["pursuer.settings.N=40"])
@@ -560,7 +560,7 @@ def test_quiet_guard_speaks_during_a_silent_stretch(monkeypatch):
     assert r.returncode == 0, r.stderr
     assert "learngame:   ... still loading torch (" in r.stderr, r.stderr
     # importing the guard imports nothing heavy (it must run before torch loads)
-    r = sp.run([sys.executable, "-c", "import sys, learngame.progress; print('torch' in sys.modules)"],
+    r = sp.run([sys.executable, "-c", "import sys, learngame.infra.progress; print('torch' in sys.modules)"],
                capture_output=True, text=True, env=ENV, timeout=120)
     assert r.stdout.strip() == "False", r.stdout
 

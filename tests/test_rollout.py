@@ -11,13 +11,13 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictSequential
 
 import trainers.generate as gen_mod
-from learngame.config import DistributionConfig, ScenarioConfig
+from learngame.game.config import DistributionConfig, ScenarioConfig
 from learngame.game.events import Outcome
-from learngame.info import PURSUER_KEYS
+from learngame.game.info import PURSUER_KEYS
+from learngame.game.scenario import sample_params
 from learngame.policies.features import policy_input_dim
 from learngame.policies.mlp import HeadingPolicy, PolicyConfig, PolicyStrategy
 from learngame.rollout import ExpertMixture, Latency, Record, RowSplit, rollout
-from learngame.scenario import sample_params
 from learngame.simulate import simulate
 from learngame.strategies.base import Flee, PurePursuit, Strategy
 from learngame.strategies.registry import make_strategy

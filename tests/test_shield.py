@@ -10,11 +10,12 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from learngame.config import ConfigError, DistributionConfig, ScenarioConfig
+from learngame.game.config import DistributionConfig, ScenarioConfig
 from learngame.game.dynamics import obstacle_position
 from learngame.game.events import Outcome
+from learngame.game.scenario import sample_params, scenario_params
+from learngame.infra.config import ConfigError
 from learngame.rollout import Record, RowSplit, rollout
-from learngame.scenario import sample_params, scenario_params
 from learngame.shield import ConstraintMonitor, collision_causes
 from learngame.shield.geometry import (
     MAXMIN,
@@ -206,8 +207,8 @@ def test_risk_budget_keeps_the_nearest_heading_within_budget():
     B = 40
     params = sample_params(DistributionConfig(), ScenarioConfig(Q=1.0), B, torch.Generator().manual_seed(2),
                            dtype=F64)
+    from learngame.game.info import pursuer_info
     from learngame.game.referee import initial_state
-    from learngame.info import pursuer_info
 
     st = initial_state(params)
     st["t"] = torch.full((B,), 3.0, dtype=F64)  # the risk grows with t: later states are the binding ones
@@ -277,8 +278,8 @@ def test_pursuer_shield_never_reads_the_true_rho():
             outs.append(rollout(params, PurePursuit(), e, record=Record(outputs=("evader",))).decisions)
         assert not torch.equal(outs[0]["evader", "out", "clearance"][:5], outs[1]["evader", "out", "clearance"][:5])
     # and it refuses an information set that holds the truth
+    from learngame.game.info import evader_info
     from learngame.game.referee import initial_state
-    from learngame.info import evader_info
 
     params = scenario_params(ScenarioConfig(**cfg), 1, dtype=F64)
     with pytest.raises(ValueError, match="outside I_P"):
@@ -409,8 +410,8 @@ def test_memory_policy_remembers_the_command_played():
 def test_a_policy_can_be_trained_through_its_shield():
     """The gradient of a loss on the shielded command reaches the policy's weights (where the proposal is
     played) and matches finite differences; where the shield projects, the state carries it."""
+    from learngame.game.info import pursuer_info
     from learngame.game.referee import initial_state
-    from learngame.info import pursuer_info
     from learngame.policies import load_policy
 
     pol = load_policy(CKPT_P)
@@ -506,8 +507,8 @@ class _Bad(Strategy):
 @pytest.mark.parametrize("backend", ["numba", "torch"])
 @pytest.mark.parametrize("value", [float("nan"), 0.0, 5.0])
 def test_a_bad_proposal_is_refused_naming_the_wrapped_strategy(backend, value):
+    from learngame.game.info import pursuer_info
     from learngame.game.referee import ActionError, initial_state
-    from learngame.info import pursuer_info
 
     params = scenario_params(ScenarioConfig(), 3, dtype=F64)
     inner = _Bad(value)

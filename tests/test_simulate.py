@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import torch
 
-from learngame.config import DistributionConfig, ScenarioConfig
+from learngame.game.config import DistributionConfig, ScenarioConfig
 from learngame.game.events import Outcome
-from learngame.scenario import sample_params
+from learngame.game.scenario import sample_params
 from learngame.simulate import simulate, summarize
 from learngame.strategies.base import Flee, PurePursuit
 

@@ -117,7 +117,7 @@ def test_wheel_installs_and_runs_from_another_folder(tmp_path):
     # the evaluation harness's quick suite (shipped config, shipped checkpoints) and a named config
     _run([cli, "evaluate", "--quick", "--out", "evq", "--no-progress"], work, env)
     assert (work / "evq" / "report.md").is_file()
-    named = ("from learngame.config import load_game_config; from learngame.strategies import make_strategy\n"
+    named = ("from learngame.game.config import load_game_config; from learngame.strategies import make_strategy\n"
              "cfg = load_game_config('paper/DOC_colli'); s = make_strategy('pursuer', 'checkpoint:pursuer_risk_finetuned')\n"
              "print(cfg.pursuer.strategy, s.header['player'])")
     assert _run([str(py), "-c", named], work, env).stdout.split() == ["rhc", "pursuer"]

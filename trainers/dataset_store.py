@@ -23,7 +23,6 @@ The on-disk layout of a chunk is tensordict's memmap layout (``TensorDict.load_m
 from __future__ import annotations
 
 import datetime as _dt
-import hashlib
 import json
 import math
 import os
@@ -36,7 +35,8 @@ from typing import Any
 
 from tensordict import TensorDict
 
-from learngame.fsutil import fsync_dir, sync_tree, with_path, write_all, write_text_atomic
+from learngame.infra.digest import file_sha256
+from learngame.infra.fsutil import fsync_dir, sync_tree, with_path, write_all, write_text_atomic
 
 try:  # POSIX advisory locks; released by the kernel when the holder dies
     import fcntl
@@ -268,14 +268,11 @@ def _seal_tree(folder: Path) -> dict[str, dict[str, Any]]:
         dirnames.sort()
         for name in sorted(filenames):
             p = Path(dirpath) / name
-            h = hashlib.sha256()
             try:
-                with p.open("rb") as f:
-                    while block := f.read(1 << 22):
-                        h.update(block)
+                digest = file_sha256(p)
             except OSError as e:
                 raise with_path(e, p) from None
-            files[p.relative_to(folder).as_posix()] = {"bytes": p.stat().st_size, "sha256": h.hexdigest()}
+            files[p.relative_to(folder).as_posix()] = {"bytes": p.stat().st_size, "sha256": digest}
     sync_tree(folder)
     return files
 
@@ -339,11 +336,7 @@ def chunk_problem(folder: Path, version: int, deep: bool = False) -> str | None:
         if size != rec.get("bytes"):
             return f"{rel} has {size} bytes, meta.json says {rec.get('bytes')}"
         if deep:
-            h = hashlib.sha256()
-            with p.open("rb") as f:
-                while block := f.read(1 << 22):
-                    h.update(block)
-            if h.hexdigest() != rec.get("sha256"):
+            if file_sha256(p) != rec.get("sha256"):
                 return f"{rel} does not match its SHA-256 (corrupted)"
     return None
 

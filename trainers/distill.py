@@ -41,16 +41,13 @@ import torch
 from tensordict import TensorDict
 from torch import Tensor
 
-from learngame.config import (
-    ConfigError,
-    DistributionConfig,
-    PlayerSpec,
-    ScenarioConfig,
-    load_config,
-    to_dict,
-)
 from learngame.evaluation import imitation
 from learngame.evaluation.config import ComparisonConfig, EntryConfig, EvalSuiteConfig, sampled_suite
+from learngame.game.config import DistributionConfig, ScenarioConfig, StrategySpec
+from learngame.game.info import OTHER, PLAYERS
+from learngame.game.scenario import dtype_of, sample_params
+from learngame.infra.config import ConfigError, load_config, to_dict
+from learngame.infra.runs import seed_everything
 from learngame.policies.features import (
     mirror_signs,
     policy_frame,
@@ -62,8 +59,6 @@ from learngame.policies.features import (
 from learngame.policies.mlp import HeadingPolicy, PolicyConfig, PolicyStrategy, normalization_stats
 from learngame.policies.schedules import BetaScheduleConfig
 from learngame.rollout import ExpertMixture, Record, rollout
-from learngame.runs import seed_everything
-from learngame.scenario import dtype_of, sample_params
 from learngame.strategies.base import Strategy
 from learngame.strategies.registry import make_strategy
 from learngame.training import (
@@ -81,10 +76,6 @@ from learngame.training import (
     validate_logger,
 )
 from learngame.training.fit import at_least, fit
-
-PLAYERS = ("pursuer", "evader")
-OTHER = {"pursuer": "evader", "evader": "pursuer"}
-
 
 # ======================================================================================================
 # Settings
@@ -142,9 +133,9 @@ class DistillConfig:
     """Run name (the run folder is ``runs/<name>-<timestamp>`` unless ``--out`` is given)."""
     player: str = "pursuer"
     """The player whose policy is trained: ``pursuer`` or ``evader``."""
-    expert: PlayerSpec = field(default_factory=lambda: PlayerSpec("rhc"))
+    expert: StrategySpec = field(default_factory=lambda: StrategySpec("rhc"))
     """The trained player's expert (a registry spec: ``rhc``, ``deceptive``, ``pure_pursuit`` ...)."""
-    opponent: PlayerSpec = field(default_factory=lambda: PlayerSpec("rhc"))
+    opponent: StrategySpec = field(default_factory=lambda: StrategySpec("rhc"))
     """The other player during rollouts and evaluation: an expert spec or ``checkpoint:PATH`` (learned)."""
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
     """Base scenario: speeds, radii, dt, t_max, relevance and event mode (the rest is sampled)."""
@@ -405,12 +396,12 @@ def collect(
     """``n_episodes`` relabelled episodes in batches of ``rollout_batch`` (fresh expert instances).
 
     One number drawn from ``generator`` seeds the round; batch ``j`` depends on it and ``j`` alone
-    (:func:`relabel_batch`), so ``backend`` (:class:`learngame.scale.Backend`: local, or one Ray task per
+    (:func:`relabel_batch`), so ``backend`` (:class:`learngame.infra.scale.Backend`: local, or one Ray task per
     batch) changes where the batches run, never the samples.
     """
     from functools import partial
 
-    from learngame.scale import run_chunks
+    from learngame.infra.scale import run_chunks
 
     round_seed = int(torch.randint(0, 2**62, (1,), generator=generator))
     batches = [(j, min(cfg.rollout_batch, n_episodes - s)) for j, s in enumerate(range(0, n_episodes, cfg.rollout_batch))]
@@ -445,7 +436,7 @@ SAMPLE_KEYS = ("obs", "target", "episode", "round", "val", "step")
 def save_samples(path: Path, data: TensorDict, cfg: DistillConfig) -> Path:
     """Write relabelled samples as plain tensors plus the player/expert they belong to (atomic; a full disk is
     an ``OSError`` naming the file and leaves no temporary file)."""
-    from learngame.fsutil import torch_save_atomic
+    from learngame.infra.fsutil import torch_save_atomic
 
     blob = {k: data[k].cpu() for k in SAMPLE_KEYS}
     blob["meta"] = {"format": "learngame-distill-samples", "player": cfg.player, "expert": to_dict(cfg.expert),
@@ -597,7 +588,7 @@ def distill(
 ) -> dict[str, Any]:
     """Run BC + DAgger as configured; returns a summary (paths, per-round metrics).
 
-    ``backend`` (:class:`learngame.scale.Backend`) runs the rollout-and-relabel batches locally or as Ray
+    ``backend`` (:class:`learngame.infra.scale.Backend`) runs the rollout-and-relabel batches locally or as Ray
     tasks; the run's files are the same either way. ``allow_partial`` trains on a generated dataset with
     chunks missing (refused otherwise).
 

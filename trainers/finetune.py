@@ -40,7 +40,6 @@ per held-out evaluation), ``learning_curves.png`` and ``checkpoints/<player>_rou
 from __future__ import annotations
 
 import copy
-import hashlib
 import math
 import sys
 import time
@@ -52,13 +51,15 @@ from typing import Any
 import torch
 from tensordict import TensorDict
 
-from learngame.config import ConfigError, DistributionConfig, ScenarioConfig, from_dict, load_config, to_dict
+from learngame.game.config import DistributionConfig, ScenarioConfig
 from learngame.game.events import EVENTS, Outcome
-from learngame.info import info_for
+from learngame.game.info import OTHER, PLAYERS, info_for
+from learngame.game.scenario import dtype_of, sample_params
+from learngame.infra.config import ConfigError, from_dict, load_config, to_dict
+from learngame.infra.digest import file_sha256
+from learngame.infra.runs import seed_everything
 from learngame.policies.checkpoint import load_policy, read_header
 from learngame.policies.mlp import PolicyStrategy
-from learngame.runs import seed_everything
-from learngame.scenario import dtype_of, sample_params
 from learngame.simulate import simulate
 from learngame.strategies.base import Strategy
 from learngame.strategies.registry import make_strategy
@@ -87,8 +88,6 @@ from learngame.training import (
 )
 from learngame.training.fit import at_least, check_finite
 
-PLAYERS = ("pursuer", "evader")
-OTHER = {"pursuer": "evader", "evader": "pursuer"}
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -264,8 +263,8 @@ def load_finetune_config(path: str | Path | None, overrides: list[str] | None = 
 
 def checkpoint_path(spec: str) -> Path:
     """The file of a ``checkpoint:PATH`` spec: PATH, else PATH under the repository root, else a shipped
-    checkpoint of that name or path (:mod:`learngame.resources`)."""
-    from learngame.resources import resolve_checkpoint
+    checkpoint of that name or path (:mod:`learngame.infra.resources`)."""
+    from learngame.infra.resources import resolve_checkpoint
 
     p = Path(spec.split(":", 1)[1])
     if p.is_absolute() or p.exists():
@@ -306,16 +305,12 @@ def draw(cfg: FinetuneConfig, n: int, gen: torch.Generator, rho_gen: torch.Gener
     return with_true_rho(params, cfg.true_rho, rho_gen)
 
 
-def _file_digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def start_provenance(cfg: FinetuneConfig, who: str) -> dict[str, Any]:
     """Where the trained player started: checkpoint path, SHA-256, and that checkpoint's own provenance."""
     path = checkpoint_path(getattr(cfg, who).strategy)
     h = read_header(path)
     return {
-        "path": str(path), "sha256": _file_digest(path), "provenance": h.get("provenance"),
+        "path": str(path), "sha256": file_sha256(path), "provenance": h.get("provenance"),
         "dataset": h.get("dataset"), "train_config_name": (h.get("train_config") or {}).get("name"),
     }
 

@@ -51,13 +51,14 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from learngame.config import ConfigError, GameConfig, _deep_merge, apply_overrides, from_dict, load_yaml, to_dict
-from learngame.fsutil import with_path, write_text_atomic
-from learngame.game.events import EVENTS, Outcome
-from learngame.info import EVADER_KEYS, PURSUER_KEYS
+from learngame.game.config import GameConfig
+from learngame.game.events import Outcome, observed_counts
+from learngame.game.info import EVADER_KEYS, PLAYERS, PURSUER_KEYS
+from learngame.game.scenario import dtype_of, sample_params, scenario_params
+from learngame.infra.config import ConfigError, apply_overrides, deep_merge, from_dict, load_yaml, to_dict
+from learngame.infra.fsutil import with_path, write_text_atomic
 from learngame.policies.features import FEATURE_NAMES, evader_features, pursuer_features
-from learngame.rollout import PLAYERS, Record, rollout
-from learngame.scenario import dtype_of, sample_params, scenario_params
+from learngame.rollout import Record, rollout
 from learngame.simulate import max_steps
 from learngame.strategies.registry import make_strategy
 from trainers.dataset_store import (  # noqa: F401  (CHUNK_PREFIX, DatasetLockedError: re-exported)
@@ -143,7 +144,7 @@ def load_generate_config(path: str | Path | None = None, overrides: list[str] | 
         game = data.get("game") or {}
         if not isinstance(game, dict):
             raise ConfigError("game: expected a mapping")
-        data["game"] = _deep_merge(load_yaml(gpath.resolve()), game)
+        data["game"] = deep_merge(load_yaml(gpath.resolve()), game)
         data["game_config"] = str(gpath.resolve())
     cfg = from_dict(GenerateConfig, data)
     cfg.validate()
@@ -210,7 +211,7 @@ def completed_chunks(root: str | Path) -> list[int]:
 
 
 def _manifest(cfg: GenerateConfig, T: int) -> dict[str, Any]:
-    from learngame.runs import git_commit, package_versions
+    from learngame.infra.runs import git_commit, package_versions
 
     return {
         "format": FORMAT,
@@ -292,11 +293,6 @@ def _write_chunk(root: Path, i: int, steps: TensorDict, episodes: TensorDict, me
     return write_chunk(root, i, {"steps": steps.cpu(), "episodes": episodes.cpu()}, meta)
 
 
-def _outcome_counts(outcome: torch.Tensor) -> dict[str, int]:
-    c = Counter(int(o) for o in outcome.tolist())
-    return {(EVENTS[k - 1] if k > 0 else "running"): v for k, v in sorted(c.items())}
-
-
 def _strategies(cfg: GenerateConfig, device: str) -> tuple[Any, Any]:
     """Fresh pursuer and evader strategies from the config's specs (ConfigError if unavailable)."""
     out = []
@@ -321,7 +317,7 @@ def generate(
     ``shard = (k, n)`` writes only the chunks ``i`` with ``i % n == k``, so ``n`` processes (started after
     the first one wrote the manifest, each with ``resume=True``) fill one dataset together; the chunks
     depend on ``(seed, i)`` alone, so the result equals a single-process run. ``backend``
-    (:class:`learngame.scale.Backend`, default local) runs the chunks in this process or as Ray tasks writing
+    (:class:`learngame.infra.scale.Backend`, default local) runs the chunks in this process or as Ray tasks writing
     into ``cfg.out`` (a folder every Ray node sees); the dataset is the same bit for bit.
     """
     cfg.validate()
@@ -334,7 +330,7 @@ def generate(
     _strategies(cfg, device)  # fail on a bad spec before anything is written
     if root.exists() and not root.is_dir():
         raise ValueError(f"out: {root} exists and is not a folder")
-    from learngame.runs import _first_missing
+    from learngame.infra.runs import _first_missing
 
     created = _first_missing(root)
     fresh = created is not None or not any(root.iterdir())
@@ -435,7 +431,7 @@ def generate_chunk(cfg: GenerateConfig, root: Path, i: int, on_step: Any = None)
     meta = {
         "chunk": i, "episodes": [e0, e0 + n], "steps": int(steps.batch_size[0]), "wall_s": wall,
         "decisions_per_s": 2 * int(steps.batch_size[0]) / max(wall, 1e-9),
-        "outcomes": _outcome_counts(episodes["outcome"]),
+        "outcomes": observed_counts(episodes["outcome"]),
     }
     try:
         _write_chunk(root, i, steps, episodes, meta)
@@ -453,7 +449,7 @@ def _run_chunks(cfg: GenerateConfig, root: Path, todo: list[int], T: int, backen
 
     from tqdm import tqdm
 
-    from learngame.scale import run_chunks
+    from learngame.infra.scale import run_chunks
 
     bar = tqdm(total=len(todo) * T, unit="step", desc=f"generate {root.name}", disable=not cfg.progress,
                dynamic_ncols=True, smoothing=0.1)

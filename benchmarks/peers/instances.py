@@ -111,8 +111,8 @@ def _scenarios(game: str, M: int, N: int, seed: int) -> dict[str, np.ndarray]:
     """Scenario parameters of ``configs/generate.yaml``'s distribution, restricted per game."""
     import torch
 
-    from learngame.config import from_dict
-    from learngame.scenario import sample_params
+    from learngame.game.scenario import sample_params
+    from learngame.infra.config import from_dict
     from trainers.generate import load_generate_config
 
     cfg = load_generate_config(REPO / "configs" / "generate.yaml")
@@ -133,7 +133,7 @@ def _scenarios(game: str, M: int, N: int, seed: int) -> dict[str, np.ndarray]:
 
 
 def _asdict(obj) -> dict:
-    from learngame.config import to_dict
+    from learngame.infra.config import to_dict
 
     return to_dict(obj)
 

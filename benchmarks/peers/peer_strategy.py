@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from learngame.info import PURSUER_KEYS
+from learngame.game.info import PURSUER_KEYS
 from learngame.strategies.base import Strategy
 
 from . import adapter

@@ -1,7 +1,7 @@
 """``learngame configs``: the shipped configs and checkpoints, by the names the other commands accept.
 
 ``--config paper/DOC_colli`` and ``checkpoint:pursuer_risk_finetuned`` work from any folder, in a checkout
-and in an installed wheel (:mod:`learngame.resources`). ``--paths`` adds where each file lives, ``--json``
+and in an installed wheel (:mod:`learngame.infra.resources`). ``--paths`` adds where each file lives, ``--json``
 prints ``{"configs": {name: path}, "checkpoints": {name: path}}``.
 """
 
@@ -19,7 +19,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from learngame.resources import KINDS, data_dir, find, names
+    from learngame.infra.resources import KINDS, data_dir, find, names
 
     kinds = [args.kind] if args.kind else list(KINDS)
     listing = {k: {n: str(find(k, n)) for n in names(k)} for k in kinds}

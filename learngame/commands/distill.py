@@ -5,7 +5,7 @@ config's expert against its opponent on held-out scenarios (``--episodes``, ``--
 outcome rates (the same lines as ``learngame evaluate``) and the imitation metrics (a markdown table, or JSON).
 
 Progress bars go to stderr by default on a terminal (``--no-progress`` turns them off). ``--out`` follows the
-one rule of :func:`learngame.runs.claim_output` (another run there needs ``--resume`` or ``--overwrite``). A run
+one rule of :func:`learngame.infra.runs.claim_output` (another run there needs ``--resume`` or ``--overwrite``). A run
 that fails before it wrote anything but its config (a wrong dataset) removes the folder it created; otherwise
 ``meta.json`` records ``status: failed: <error>`` (or ``interrupted``) next to what finished, and ``--resume``
 continues an interrupted one. A dataset with missing chunks is refused unless ``--allow-partial``; a
@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", required=True, help="distillation YAML (see configs/distill/)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a config value, e.g. --set dagger.rounds=2 (repeatable)")
-    from learngame.runs import add_output_arguments
+    from learngame.infra.runs import add_output_arguments
 
     add_output_arguments(parser, resumable=True)
     parser.add_argument("--allow-partial", action="store_true",
@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                         help="progress bars and per-round lines on stderr (default: the config's progress, "
                         "or on when stderr is a terminal)")
-    from learngame.scale import add_backend_arguments
+    from learngame.infra.scale import add_backend_arguments
 
     add_backend_arguments(parser, "BC/DAgger rollout batches (expert relabelling)")
 
@@ -58,8 +58,8 @@ def _fresh_run_path(name: str, root: str | Path = "runs") -> Path:
 def run(args: argparse.Namespace) -> int:
     from learngame.evaluation.imitation import markdown_table
     from learngame.evaluation.report import rate_lines
-    from learngame.runs import claim_from_args
-    from learngame.scale import backend_from_args
+    from learngame.infra.runs import claim_from_args
+    from learngame.infra.scale import backend_from_args
     from trainers.distill import distill, evaluate_checkpoints, load_distill_config
 
     cfg = load_distill_config(args.config, args.overrides)
@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
         lines = rate_lines(res)
         if out is not None:
             from learngame.evaluation.report import write_run
-            from learngame.fsutil import write_text_atomic
+            from learngame.infra.fsutil import write_text_atomic
 
             write_run(res, out)
             write_text_atomic(Path(out, "imitation.json"), json.dumps(results, indent=2, default=str) + "\n")

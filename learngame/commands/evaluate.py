@@ -28,7 +28,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--evaders", metavar="SPEC,...", help="replace the suite's evaders (comma-separated specs)")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
                    help="override a suite value, e.g. --set monte_carlo.K=4 (repeatable)")
-    from learngame.runs import add_output_arguments
+    from learngame.infra.runs import add_output_arguments
 
     add_output_arguments(p, default="runs/<suite name>-<timestamp>")
     p.add_argument("--workers", type=int, metavar="N", help="processes to spread the pairings over (default: the suite's)")
@@ -39,7 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the per-pairing metrics as one JSON object on stdout")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="tqdm progress bar with ETA on stderr (default: on a terminal)")
-    from learngame.scale import add_backend_arguments
+    from learngame.infra.scale import add_backend_arguments
 
     add_backend_arguments(p, "evaluation groups")
 
@@ -55,8 +55,8 @@ def _specs(text: str | None) -> list[str] | None:
 
 def run(args: argparse.Namespace) -> int:
     from learngame.evaluation import evaluate, load_suite
-    from learngame.runs import _jsonable
-    from learngame.scale import backend_from_args
+    from learngame.infra.runs import _jsonable
+    from learngame.infra.scale import backend_from_args
 
     backend = backend_from_args(args)
     if not backend.is_local and args.workers is not None:
@@ -65,8 +65,8 @@ def run(args: argparse.Namespace) -> int:
     if args.quick and args.config:
         raise ValueError("--quick: give either --quick or --config")
     suite = load_suite("quick" if args.quick else args.config, list(args.overrides))
+    from learngame.infra.runs import claim_from_args
     from learngame.limits import check_evaluate
-    from learngame.runs import claim_from_args
 
     check_evaluate(suite, _specs(args.pursuers), _specs(args.evaders))  # memory / time before any game
     if args.doc:

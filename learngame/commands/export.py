@@ -33,11 +33,11 @@ def parity(checkpoint: str, program, n: int = 256, seed: int = 20261) -> float:
     """Largest |program - act| of the unit heading on ``n`` held-out information sets (mid-game states)."""
     import torch
 
-    from learngame.config import DistributionConfig, ScenarioConfig
+    from learngame.game.config import DistributionConfig, ScenarioConfig
+    from learngame.game.info import evader_info, info_for, pursuer_info
     from learngame.game.referee import initial_state, referee_step
-    from learngame.info import evader_info, info_for, pursuer_info
+    from learngame.game.scenario import sample_params
     from learngame.policies.checkpoint import load_policy
-    from learngame.scenario import sample_params
     from learngame.strategies.base import Flee, PurePursuit
 
     pol = load_policy(checkpoint)
@@ -53,9 +53,9 @@ def parity(checkpoint: str, program, n: int = 256, seed: int = 20261) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
-    from learngame.config import ConfigError
+    from learngame.infra.config import ConfigError
+    from learngame.infra.resources import resolve_checkpoint
     from learngame.policies.export import SUFFIXES, export_policy, file_sha256, load_exported
-    from learngame.resources import resolve_checkpoint
 
     src = resolve_checkpoint(args.checkpoint)
     if args.check_states < 1:

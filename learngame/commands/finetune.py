@@ -19,7 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", required=True, help="fine-tuning YAML (see configs/finetune/)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a config value, e.g. --set iterations=200 (repeatable)")
-    from learngame.runs import add_output_arguments
+    from learngame.infra.runs import add_output_arguments
 
     add_output_arguments(parser)
     parser.add_argument("--evaluate", nargs="+", default=None, metavar="NAME=CKPT",
@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     progress = args.progress if args.progress is not None else (cfg.progress and sys.stderr.isatty())
     if progress != cfg.progress:
         cfg = dataclasses.replace(cfg, progress=bool(progress))
-    from learngame.runs import claim_from_args
+    from learngame.infra.runs import claim_from_args
 
     out = claim_from_args(args, "finetune")  # before any work: another run in --out needs --overwrite
     if args.evaluate:

@@ -14,7 +14,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE", required=True, help="GenerateConfig YAML, e.g. configs/generate.yaml")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
                    help="override a config value, e.g. --set episodes=256 --set game.evader.strategy=deceptive")
-    from learngame.runs import add_output_arguments
+    from learngame.infra.runs import add_output_arguments
 
     add_output_arguments(p, resumable=True, what="dataset folder", default="the config's out")
     p.add_argument("--max-chunks", type=int, metavar="K", help="stop after writing K chunks in this call")
@@ -23,13 +23,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, metavar="N", help="torch.set_num_threads(N) for this run (default: learngame --threads, i.e. 1)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="tqdm progress bar with ETA on stderr (default: the config's progress)")
-    from learngame.scale import add_backend_arguments
+    from learngame.infra.scale import add_backend_arguments
 
     add_backend_arguments(p, "chunks")
 
 
 def run(args: argparse.Namespace) -> int:
-    from learngame.scale import backend_from_args
+    from learngame.infra.scale import backend_from_args
     from trainers.generate import generate, load_generate_config
 
     overrides = list(args.overrides)
@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--threads: must be >= 1, got {args.threads}")
         import torch
 
-        from learngame.threads import set_loop_threads
+        from learngame.infra.threads import set_loop_threads
 
         torch.set_num_threads(args.threads)
         set_loop_threads(args.threads)  # the library's tiny-tensor loops follow the request too
@@ -54,9 +54,9 @@ def run(args: argparse.Namespace) -> int:
         k, n = (int(x) for x in args.shard.split("/"))
     except ValueError:
         raise ValueError(f"--shard: expected K/N (e.g. 1/2), got {args.shard!r}") from None
-    from learngame.config import check_device
+    from learngame.infra.config import check_device
+    from learngame.infra.runs import claim_from_args
     from learngame.limits import check_generate
-    from learngame.runs import claim_from_args
 
     check_device(cfg.resolved_device, "device" if cfg.device is not None else "game.device")
     check_generate(cfg)

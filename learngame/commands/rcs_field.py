@@ -20,7 +20,7 @@ import sys
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE", help="GameConfig YAML (default: the built-in defaults)")
     p.add_argument("--t", type=float, required=True, metavar="T", help="time since t_0 (the paper uses t = 10)")
-    from learngame.runs import add_output_arguments
+    from learngame.infra.runs import add_output_arguments
 
     add_output_arguments(p, default="runs/rcs-field-<timestamp>")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
@@ -46,7 +46,7 @@ def parse_models(text: str | None) -> list[tuple[str, ...]] | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from learngame.config import load_game_config
+    from learngame.game.config import load_game_config
 
     if args.compare and args.models:
         raise ValueError("--compare: give either --compare or --models, not both")
@@ -54,15 +54,15 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--out: a run directory, not an image ({args.out!r}); the figure is <DIR>/rcs_field.png")
     cfg = load_game_config(args.config, args.overrides)
     models = parse_models(args.models)
+    from learngame.infra.runs import claim_from_args
     from learngame.limits import check_grid
-    from learngame.runs import claim_from_args
 
     n_panels = 2 if args.compare else len(models or [()])
     check_grid(args.grid, n_panels)  # before any allocation: one line with the memory estimate
     out = claim_from_args(args, "rcs-field")
 
+    from learngame.infra.runs import RunDir
     from learngame.plots import compare_models, plot_rcs_field, rcs_norm_field
-    from learngame.runs import RunDir
 
     if args.compare:
         models = compare_models(cfg.scenario)

@@ -33,7 +33,7 @@ CASE_NAMES = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from learngame.runs import add_output_arguments
+    from learngame.infra.runs import add_output_arguments
 
     add_output_arguments(parser, what="run folder", default="runs/reproduce-paper-<timestamp>")
     parser.add_argument("--cases", default=None, help=f"comma-separated subset of: {', '.join(CASE_NAMES)}")
@@ -68,14 +68,10 @@ def _progress(flag: bool | None) -> bool:
 
 
 def _source_hashes() -> dict[str, str]:
-    """md5 of the expert and game sources that produced a run (the experts are untracked while in development)."""
-    import hashlib
+    """SHA-256 of the expert, game, simulation and paper sources that produced a run (``meta.json``)."""
+    from learngame.infra.digest import package_sources, source_hashes
 
-    import learngame
-
-    root = Path(learngame.__file__).resolve().parent
-    files = sorted([*root.glob("experts/*.py"), *root.glob("game/*.py"), root / "paper.py", root / "simulate.py"])
-    return {str(f.relative_to(root)): hashlib.md5(f.read_bytes()).hexdigest() for f in files if f.is_file()}
+    return source_hashes(package_sources("experts/**/*.py", "game/*.py", "paper.py", "simulate.py", "rollout.py"))
 
 
 def _doc_block(rows: list[dict], overrides: list[str]) -> str:
@@ -90,7 +86,7 @@ def _doc_block(rows: list[dict], overrides: list[str]) -> str:
 def parse_cases(text: str | None) -> list[str] | None:
     """``--cases`` as a list of case names (``None``: all eight); an empty list, an unknown name or a name given
     twice is one ConfigError line (before torch and the experts are imported)."""
-    from learngame.config import ConfigError
+    from learngame.infra.config import ConfigError
 
     if text is None:
         return None
@@ -115,25 +111,25 @@ def _doc_tags(args: argparse.Namespace) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     names = parse_cases(args.cases)  # before torch and the experts are imported
     if args.doc:
-        from learngame.fsutil import doc_markers, marked_block_problem
+        from learngame.infra.fsutil import doc_markers, marked_block_problem
 
         for tag in _doc_tags(args):
             why = marked_block_problem(args.doc, *doc_markers("reproduce-paper", tag))
             if why is not None:
                 raise ValueError(f"--doc: {why}")
     if not args.from_run:
-        from learngame.runs import claim_from_args
+        from learngame.infra.runs import claim_from_args
 
         out = claim_from_args(args, "reproduce-paper")  # refused now, not after minutes of simulation
         what = "the investigation variants" if args.variants else (
             f"{len(names)} case{'s' if len(names) != 1 else ''} ({', '.join(names)})" if names else "all eight cases")
         print(f"reproduce-paper: {what} -> {out or 'runs/reproduce-paper-<timestamp>'}; loading torch and the "
               "experts ...", file=sys.stderr, flush=True)  # a first line within a second, before the imports
-    from learngame.progress import quiet_guard
+    from learngame.infra.progress import quiet_guard
 
     with quiet_guard("loading torch and the experts"):  # a line at least every 5 s until the first case starts
+        from learngame.infra.runs import RunDir
         from learngame.paper import markdown_table, parameter_table, run_cases, select_cases, update_doc_blocks
-        from learngame.runs import RunDir
 
         if args.from_run:
             path = Path(args.from_run) / "metrics.json"
@@ -151,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
     if args.variants:
         return _run_variants(args, out)
     with RunDir("reproduce-paper", out=out, device=args.device) as rd:
-        rd.meta["source_md5"] = _source_hashes()
+        rd.meta["source_sha256"] = _source_hashes()
         rd.write_json("request.json", {"cases": [c.name for c in cases], "mode": args.mode, "overrides": args.overrides})
         results = run_cases(
             cases, rd, overrides=args.overrides, mode=args.mode, device=args.device,
@@ -167,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _check_cases(cases: list, args: argparse.Namespace) -> None:
     """Every case's config with the overrides, its devices and its work bound, before the first case runs."""
-    from learngame.config import check_device
+    from learngame.infra.config import check_device
     from learngame.limits import check_simulate
     from learngame.paper import load_case_config
     from learngame.strategies.registry import NUMBA_EXPERTS
@@ -186,12 +182,12 @@ def _check_cases(cases: list, args: argparse.Namespace) -> None:
 
 
 def _run_variants(args: argparse.Namespace, out: Path | None) -> int:
+    from learngame.infra.runs import RunDir
     from learngame.paper import run_variant, select_variants, update_doc, variant_table
-    from learngame.runs import RunDir
 
     variants = select_variants(args.variants)
     with RunDir("reproduce-paper-variants", out=out, device=args.device) as rd:
-        rd.meta["source_md5"] = _source_hashes()
+        rd.meta["source_sha256"] = _source_hashes()
         pairs, rows = [], []
         for v in variants:
             res = run_variant(v, args.mode, args.device, progress=_progress(args.progress))

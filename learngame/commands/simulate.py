@@ -33,7 +33,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--evader", metavar="SPEC", help="evader strategy: flee, rhc, deceptive, checkpoint:PATH ...")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
                    help="override a config value, e.g. --set scenario.Q=1 (repeatable)")
-    from learngame.runs import add_output_arguments
+    from learngame.infra.runs import add_output_arguments
 
     add_output_arguments(p, default="runs/<--name>-<timestamp>")
     p.add_argument("--name", default="simulate", help="run name for the default run directory")
@@ -85,12 +85,11 @@ def aggregate(rows: list[dict[str, Any]], independent: bool) -> dict[str, Any]:
     """
     import numpy as np
 
-    from learngame.evaluation.metrics import outcome_counts
     from learngame.evaluation.stats import rate
-    from learngame.game.events import EVENTS
+    from learngame.game.events import EVENTS, Outcome, outcome_counts
 
     n = len(rows)
-    codes = np.array([EVENTS.index(r["outcome"]) + 1 if r["outcome"] in EVENTS else 0 for r in rows])
+    codes = np.array([Outcome.code_of(r["outcome"]) for r in rows])
     counts = outcome_counts(codes)
     if independent:
         rates = {}
@@ -123,7 +122,8 @@ def _fmt_rate(name: str, r: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from learngame.config import ConfigError, load_game_config, override_subtree, quote, to_dict
+    from learngame.game.config import load_game_config
+    from learngame.infra.config import ConfigError, override_subtree, quote, to_dict
 
     if args.episodes < 1:
         raise ValueError(f"--episodes: must be >= 1, got {args.episodes}")
@@ -147,18 +147,18 @@ def run(args: argparse.Namespace) -> int:
                 raise ConfigError(f"{name}.settings: expected a mapping, got {quote(given)}")
             player.strategy, player.settings = spec, dict(given or {})
 
+    from learngame.infra.runs import claim_from_args
     from learngame.limits import check_simulate
-    from learngame.runs import claim_from_args
 
     check_simulate(cfg, args.episodes)  # memory and time before any work (one line naming the key)
     out = claim_from_args(args, "simulate")  # another run in --out: refused now unless --overwrite
 
     import torch
 
-    from learngame.config import check_device
+    from learngame.game.scenario import dtype_of, sample_params, scenario_params
+    from learngame.infra.config import check_device
+    from learngame.infra.runs import RunDir, save_trajectory, seed_everything
     from learngame.plots import game_label
-    from learngame.runs import RunDir, save_trajectory, seed_everything
-    from learngame.scenario import dtype_of, sample_params, scenario_params
     from learngame.simulate import simulate, summarize
     from learngame.strategies.registry import make_strategy
 

@@ -2,10 +2,10 @@
 
 :class:`PursuitEvasionEnv` is a *stateless* :class:`torchrl.envs.EnvBase` in the style of torchrl's
 ``PendulumEnv``: the scenario parameters live in the TensorDict under ``("referee", "params")`` (see
-:mod:`learngame.scenario`) and the referee state under ``("referee", "state")``, so a batch of ``B`` different games
-(e.g. sampled from a :class:`~learngame.config.DistributionConfig`) steps at once. Dynamics, events and
+:mod:`learngame.game.scenario`) and the referee state under ``("referee", "state")``, so a batch of ``B`` different games
+(e.g. sampled from a :class:`~learngame.game.config.DistributionConfig`) steps at once. Dynamics, events and
 information sets are never re-implemented here: every step calls :func:`learngame.game.referee.referee_step`
-and the observations are built from :func:`learngame.info.pursuer_info` / :func:`learngame.info.evader_info`.
+and the observations are built from :func:`learngame.game.info.pursuer_info` / :func:`learngame.game.info.evader_info`.
 
 TensorDict layout (batch ``[B]``; :attr:`PursuitEvasionEnv.group_map` names the two player groups)::
 
@@ -15,8 +15,8 @@ TensorDict layout (batch ``[B]``; :attr:`PursuitEvasionEnv.group_map` names the 
     ("evader", "action")        [B, 2]  same, onto |v| = v_c
     ("pursuer", "observation")  [B, F_P] flat vector from I_P only (the policies' features, FEATURE_NAMES)
     ("evader", "observation")   [B, F_E] flat vector from I_E only
-    ("pursuer", "info", k)      the pursuer's information set, k in learngame.info.PURSUER_KEYS (never rho)
-    ("evader", "info", k)       the evader's information set, k in learngame.info.EVADER_KEYS
+    ("pursuer", "info", k)      the pursuer's information set, k in learngame.game.info.PURSUER_KEYS (never rho)
+    ("evader", "info", k)       the evader's information set, k in learngame.game.info.EVADER_KEYS
     ("pursuer", "reward")       [B, 1]  zero-sum: ("evader", "reward") == -("pursuer", "reward")
     "done" / "terminated" / "truncated"  [B, 1] shared by both players
     "outcome" [B] long (learngame.game.events.Outcome), "t_event" [B] (event time, exact in continuous mode)
@@ -58,16 +58,15 @@ from torch import Tensor
 from torchrl.data.tensor_specs import Bounded, Categorical, Composite, TensorSpec, Unbounded
 from torchrl.envs.common import EnvBase
 
-from learngame.config import DistributionConfig, GameConfig, ScenarioConfig
+from learngame.game.config import DistributionConfig, GameConfig, ScenarioConfig
 from learngame.game.events import Outcome
+from learngame.game.info import EVADER_KEYS, PLAYERS, PURSUER_KEYS, evader_info, pursuer_info
 from learngame.game.referee import check_strategy_action, initial_state, referee_step
-from learngame.info import EVADER_KEYS, PURSUER_KEYS, evader_info, pursuer_info
+from learngame.game.scenario import dtype_of, sample_params, scenario_params
+from learngame.infra.threads import small_tensor_threads
 from learngame.policies.features import FEATURE_KINDS, feature_dim, features_for
-from learngame.scenario import dtype_of, sample_params, scenario_params
 from learngame.strategies.base import Strategy, unit_heading
-from learngame.threads import small_tensor_threads
 
-PLAYERS = ("pursuer", "evader")
 REFEREE = "referee"
 """Group of the referee's private entries (true state and scenario): no policy reads it."""
 SHARED_KEYS = ("done", "terminated", "truncated", "outcome", "t_event")
@@ -77,7 +76,7 @@ SHARED_KEYS = ("done", "terminated", "truncated", "outcome", "t_event")
 def policy_keys(player: str) -> list:
     """Every TensorDict key a ``player``'s policy may read: its observation, its information set, the shared flags.
 
-    The information-set keys are those of :mod:`learngame.info` (``PURSUER_KEYS`` never holds ``rho``).
+    The information-set keys are those of :mod:`learngame.game.info` (``PURSUER_KEYS`` never holds ``rho``).
     """
     if player not in PLAYERS:
         raise ValueError(f"player must be 'pursuer' or 'evader', got {player!r}")
@@ -170,7 +169,7 @@ class PursuitEvasionEnv(EnvBase):
     Args:
         scenario: the game instance (also the base of a distribution's draws); default ``ScenarioConfig()``.
         batch_size: number of games ``B`` stepped at once (an int or ``[B]``).
-        distribution: if given, every reset draws scenarios with :func:`learngame.scenario.sample_params`
+        distribution: if given, every reset draws scenarios with :func:`learngame.game.scenario.sample_params`
             from the env's own ``torch.Generator`` (seeded by ``seed`` / :meth:`set_seed`).
         params: an explicit params TensorDict ``[B]`` to use instead of ``scenario`` (no distribution);
             its floating dtype overrides ``dtype``.
@@ -180,7 +179,7 @@ class PursuitEvasionEnv(EnvBase):
         device: where specs and tensors live. Sampling happens on a CPU generator and is moved to
             ``device``, so the same seed gives the same scenarios on every device.
 
-    ``reset`` and ``step`` run under the library's thread policy (:func:`learngame.threads.small_tensor_threads`:
+    ``reset`` and ``step`` run under the library's thread policy (:func:`learngame.infra.threads.small_tensor_threads`:
     one intra-op thread, the caller's setting restored on return). For very large batches on an idle
     machine more threads can pay: ``LEARNGAME_THREADS=N`` or ``with small_tensor_threads(N):`` around the loop.
         dtype: floating dtype of params, state and observations (``torch.float32`` or ``"float64"``).
@@ -242,7 +241,7 @@ class PursuitEvasionEnv(EnvBase):
 
     @classmethod
     def from_config(cls, cfg: GameConfig, batch_size: int = 1, **kwargs) -> PursuitEvasionEnv:
-        """Env of a :class:`~learngame.config.GameConfig` (scenario, distribution, seed, device, dtype)."""
+        """Env of a :class:`~learngame.game.config.GameConfig` (scenario, distribution, seed, device, dtype)."""
         kw = dict(distribution=cfg.distribution, seed=cfg.seed, device=cfg.device, dtype=cfg.dtype)
         kw.update(kwargs)
         return cls(cfg.scenario, batch_size=batch_size, **kw)
@@ -359,7 +358,7 @@ class StrategyPolicy:
     Each strategy sees only its own ``(player, "info")`` entry; games that were just (re)started
     (``state.step == 0``) trigger ``strategy.reset(info, mask)`` so warm starts are cleared. The strategies'
     velocities are written as unit headings (inside the Bounded action spec; the env scales them back to the
-    player's speed). Runs under the library's thread policy (:mod:`learngame.threads`). Usable as
+    player's speed). Runs under the library's thread policy (:mod:`learngame.infra.threads`). Usable as
     ``env.rollout(n, policy=StrategyPolicy(p, e))``.
     """
 

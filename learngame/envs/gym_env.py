@@ -17,7 +17,7 @@ numpy in and out:
 
 The simulation runs on ``device`` (``gym.make(..., device="cuda")``); numpy crosses the boundary on the CPU.
 One game per step means tiny tensors, so ``reset`` and ``step`` run under the library's thread policy
-(:func:`learngame.threads.small_tensor_threads`: one intra-op thread, restored on return).
+(:func:`learngame.infra.threads.small_tensor_threads`: one intra-op thread, restored on return).
 """
 
 from __future__ import annotations
@@ -29,15 +29,16 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from learngame.config import DistributionConfig, ScenarioConfig, from_dict
 from learngame.envs.game_env import OBS_DIM, game_transition, observation_from_info
-from learngame.game.events import EVENTS, Outcome
+from learngame.game.config import DistributionConfig, ScenarioConfig
+from learngame.game.events import Outcome
+from learngame.game.info import info_for
 from learngame.game.referee import check_strategy_action, initial_state, obstacles
-from learngame.info import info_for
-from learngame.scenario import dtype_of, sample_params, scenario_params
+from learngame.game.scenario import dtype_of, sample_params, scenario_params
+from learngame.infra.config import from_dict
+from learngame.infra.threads import small_tensor_threads
 from learngame.strategies.base import Strategy
 from learngame.strategies.registry import make_strategy
-from learngame.threads import small_tensor_threads
 
 OPPONENT = {"pursuer": "evader", "evader": "pursuer"}
 
@@ -119,7 +120,7 @@ class GameViewEnv(gym.Env):
     def _info(self) -> dict[str, Any]:
         code = int(self.state["outcome"][0])  # one device sync per step for the whole info dict
         return {
-            "outcome": EVENTS[code - 1] if code > 0 else "running",
+            "outcome": Outcome.name_of(code),
             "t": float(self.state["t"][0]),
             "t_event": float(self.state["t_event"][0]),
         }

@@ -6,7 +6,7 @@ players act at once, advanced by the same step as the batched torchrl env
 reward of :mod:`learngame.envs.game_env`); ``tests/test_pettingzoo.py`` checks that the two agree step for step
 and runs ``pettingzoo.test.parallel_api_test``.
 
-- observation of each agent: ONLY its information set (:mod:`learngame.info`), packed in the layout of
+- observation of each agent: ONLY its information set (:mod:`learngame.game.info`), packed in the layout of
   :mod:`learngame.policies.packing` (``observation="info"``, pursuer 19 columns, evader 16; the pursuer's
   never holds the true ``rho``), or the learned policies' features (``"world"`` / ``"los"``); a
   ``Box(-inf, inf)`` of ``obs_dtype`` (float32 by default);
@@ -27,15 +27,16 @@ import torch
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from learngame.config import DistributionConfig, ScenarioConfig, from_dict
 from learngame.envs.game_env import game_transition
-from learngame.game.events import EVENTS, Outcome
+from learngame.game.config import DistributionConfig, ScenarioConfig
+from learngame.game.events import Outcome
+from learngame.game.info import info_for
 from learngame.game.referee import initial_state
-from learngame.info import info_for
+from learngame.game.scenario import dtype_of, sample_params, scenario_params
+from learngame.infra.config import from_dict
+from learngame.infra.threads import small_tensor_threads
 from learngame.policies.features import FEATURE_KINDS, feature_dim, features_for
 from learngame.policies.packing import info_dim, pack_info
-from learngame.scenario import dtype_of, sample_params, scenario_params
-from learngame.threads import small_tensor_threads
 
 AGENTS = ("pursuer", "evader")
 
@@ -116,7 +117,7 @@ class PursuitEvasionParallelEnv(ParallelEnv):
 
     def _infos(self) -> dict[str, dict[str, Any]]:
         code = int(self.state["outcome"][0])
-        info = {"outcome": EVENTS[code - 1] if code > 0 else "running", "t": float(self.state["t"][0]),
+        info = {"outcome": Outcome.name_of(code), "t": float(self.state["t"][0]),
                 "t_event": float(self.state["t_event"][0])}
         return {a: dict(info) for a in self.agents}
 

@@ -6,7 +6,7 @@ velocity (:class:`MonteCarloConfig`), which pairings to play (:class:`BlockConfi
 analyses to compute (:class:`ComparisonConfig`, ``deception``, ``information``).
 
 A pursuer entry's ``Q`` / ``uncertainty`` override the scenario's risk weight and uncertainty model for that
-entry only: they are part of the pursuer's information set (:mod:`learngame.info`), so the RHC expert and a
+entry only: they are part of the pursuer's information set (:mod:`learngame.game.info`), so the RHC expert and a
 risk-conditioned learned pursuer both see them, while the true obstacle, the evader and the referee do not
 change (paired design). ``informed:<spec>`` builds the named pursuer on a view whose nominal obstacle
 velocity IS the true ``rho``: an oracle baseline for the value of information, never reachable from a
@@ -21,19 +21,12 @@ from typing import Any
 
 import yaml
 
-from learngame.config import (
-    CARTESIAN,
-    POLAR,
-    ConfigError,
-    DistributionConfig,
-    ScenarioConfig,
-    _validate_Q,
-    load_config,
-)
-from learngame.resources import data_dir
-from learngame.uncertainty import TrueRhoConfig
+from learngame.game.config import CARTESIAN, POLAR, DistributionConfig, ScenarioConfig, validate_Q
+from learngame.game.info import PLAYERS
+from learngame.game.uncertainty import TrueRhoConfig
+from learngame.infra.config import ConfigError, load_config
+from learngame.infra.resources import data_dir
 
-PLAYERS = ("pursuer", "evader")
 INFORMED = "informed:"
 ENTRY_KEYS = ("name", "Q", "uncertainty")
 """Keys of a ``SPEC@key=value`` option that go to the entry itself (every other key is a strategy setting)."""
@@ -107,7 +100,7 @@ class EntryConfig:
         if self.Q is not None:
             if isinstance(self.Q, list) and self.uncertainty is None:
                 raise ConfigError(f"{key}.Q: a matrix Q needs {key}.uncertainty (its rows' parameters)")
-            _validate_Q(self.Q, len(self.uncertainty) if self.uncertainty else 1, f"{key}.Q")
+            validate_Q(self.Q, len(self.uncertainty) if self.uncertainty else 1, f"{key}.Q")
 
 
 def _short(v: Any) -> str:
@@ -156,7 +149,7 @@ class ScenarioSetConfig:
 @dataclass
 class MonteCarloConfig(TrueRhoConfig):
     """``K`` true obstacle velocities per scenario, drawn around its nominal ``rho_bar`` by the one true-rho
-    sampler (:func:`learngame.uncertainty.sample_true_rho`: ``kind``, ``radius``, ``sigma``, ...)."""
+    sampler (:func:`learngame.game.uncertainty.sample_true_rho`: ``kind``, ``radius``, ``sigma``, ...)."""
 
     K: int = 2
     """Draws per scenario (each scenario is played K times, once per true rho)."""

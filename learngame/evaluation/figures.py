@@ -256,7 +256,7 @@ def gallery_cases(result, n: int) -> list[dict[str, Any]]:
 
 def gallery(result, folder: str | Path, n: int, panels: int = 3) -> list[dict[str, Any]]:
     """Snapshot figures (both sides) of :func:`gallery_cases`; returns the cases with their figure paths."""
-    from learngame.game.events import EVENTS
+    from learngame.game.events import Outcome
 
     folder = Path(folder)
     cases = gallery_cases(result, n)
@@ -272,7 +272,7 @@ def gallery(result, folder: str | Path, n: int, panels: int = 3) -> list[dict[st
             t_end = float(traj["t"][0, -1])
             times = [round(t_end * f, 6) for f in np.linspace(0.2, 1.0, panels)] if panels > 1 else [t_end]
             code = int(result.episodes[idx]["outcome"][e])
-            title = f"{p} vs {ev}: {EVENTS[code - 1] if code else 'running'} at t = {t_end:.2f} ({s_name}, rho draw {k})"
+            title = f"{p} vs {ev}: {Outcome.name_of(code)} at t = {t_end:.2f} ({s_name}, rho draw {k})"
             path = folder / f"{i:02d}_{slug(p)}__{slug(ev)}.png"
             plot_snapshots(traj, params, 0, times, path, title=title)
             case["figures"].append(path)

@@ -30,7 +30,7 @@ from learngame.evaluation.suite import (
     play_suite,
     resolve_entries,
 )
-from learngame.game.events import EVENTS, Outcome
+from learngame.game.events import Outcome
 from learngame.game.referee import STATE_KEYS
 
 
@@ -99,7 +99,7 @@ class EvaluationResult:
                 rows.append({
                     "pursuer": p.pursuer, "evader": p.evader, "episode": e, "scenario": sc.names[s],
                     "draw": int(sc.draw[e]), "rho_1": rho[e][0], "rho_2": rho[e][1],
-                    "outcome": EVENTS[cols["outcome"][p.index][e] - 1] if cols["outcome"][p.index][e] else "running",
+                    "outcome": Outcome.name_of(cols["outcome"][p.index][e]),
                     "t_end": cols["t_end"][p.index][e], "steps": cols["steps"][p.index][e],
                     "min_clearance_pursuer": cols["clear_p"][p.index][e],
                     "min_clearance_evader": cols["clear_e"][p.index][e], "risk": cols["risk"][p.index][e],
@@ -192,7 +192,7 @@ def evaluate(
         progress: tqdm progress bar (default: the suite's ``progress``).
         workers: processes (default: the suite's ``workers``).
         doc: also write the report as this markdown file, figures copied next to it (needs ``out``).
-        backend: :class:`learngame.scale.Backend`; ``ray`` plays each group as a Ray task (same numbers).
+        backend: :class:`learngame.infra.scale.Backend`; ``ray`` plays each group as a Ray task (same numbers).
         instances: ``{player: {label: Strategy}}`` for entries whose strategy is ``instance`` (in-memory
             policies, e.g. a distillation round's network).
         record: ``(pursuer, evader, player)`` pairings whose decisions of ``player`` are kept
@@ -204,7 +204,7 @@ def evaluate(
     """
     t0 = time.perf_counter()
     load = _load_average()
-    from learngame.runs import git_commit
+    from learngame.infra.runs import git_commit
 
     commit = git_commit()  # at the start: the code that played the games
     notes: list[str] = []

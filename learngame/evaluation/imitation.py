@@ -54,7 +54,7 @@ def visited_states(traj: TensorDict, params: TensorDict, player: str) -> tuple[T
 
     Returns ``(info [M], action [M, 2], episode [M])`` (episode-major, steps in order).
     """
-    from learngame.info import info_for
+    from learngame.game.info import info_for
 
     frames = traj[:, :-1]
     running = frames["outcome"] == Outcome.running

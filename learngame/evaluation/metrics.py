@@ -12,17 +12,11 @@ import numpy as np
 from torch import Tensor
 
 from learngame.evaluation import stats as st
-from learngame.game.events import EVENTS, Outcome
+from learngame.game.events import EVENTS, Outcome, outcome_counts
 
 CONFIDENCE = st.CONFIDENCE
 OUTCOME_NAMES = EVENTS
 """``capture``, ``pursuer_collision``, ``evader_collision``, ``timeout``."""
-
-
-def outcome_counts(outcome: Tensor | np.ndarray) -> dict[str, int]:
-    """Episodes per outcome name (the one outcome counter: simulate, distill, evaluate)."""
-    oc = np.asarray(outcome.cpu() if isinstance(outcome, Tensor) else outcome)
-    return {name: int((oc == code).sum()) for code, name in enumerate(EVENTS, start=1)}
 
 
 def grid(x: Tensor, S: int, K: int) -> np.ndarray:

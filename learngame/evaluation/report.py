@@ -385,7 +385,7 @@ FIGURE_SUFFIXES = (".png", ".gif", ".svg", ".pdf")
 
 def doc_problem(doc: str | Path) -> str | None:
     """Why ``--doc doc`` would be refused (an existing page without the markers), checked before any game."""
-    from learngame.fsutil import marked_block_problem
+    from learngame.infra.fsutil import marked_block_problem
 
     return marked_block_problem(doc, *DOC_MARKERS)
 
@@ -394,7 +394,7 @@ def write_run(result, out: str | Path, doc: str | Path | None = None, argv: list
               claims_doc: str | Path | None = None) -> Path:
     """Write the run directory of ``result`` to ``out``; with ``doc`` also the report as that markdown page
     (figures copied to ``<doc folder>/figures/<doc stem>/``). Returns the run folder."""
-    from learngame.runs import RunDir
+    from learngame.infra.runs import RunDir
 
     cfg = result.config
     argv = list(sys.argv if argv is None else argv)
@@ -420,7 +420,7 @@ def write_run(result, out: str | Path, doc: str | Path | None = None, argv: list
         if rows:
             run.write_metrics(rows, name)
     run.write_metrics(result.episode_rows(), "episodes")
-    from learngame.fsutil import torch_save_atomic
+    from learngame.infra.fsutil import torch_save_atomic
 
     torch_save_atomic({"episodes": {k: v.cpu() for k, v in result.episodes.items()},  # a full disk names the file
                        "params": {k: v.cpu() for k, v in result.scenarios.params.items()},
@@ -449,12 +449,12 @@ def write_run(result, out: str | Path, doc: str | Path | None = None, argv: list
     run.write_text("report.md", markdown(result, rel, command, fig_prefix="figures/"))
     run.write_text("claims.md", claims_markdown(result, command))
     if claims_doc is not None:
-        from learngame.fsutil import write_text_atomic
+        from learngame.infra.fsutil import write_text_atomic
 
         Path(claims_doc).parent.mkdir(parents=True, exist_ok=True)
         write_text_atomic(claims_doc, claims_markdown(result, command))
     if doc is not None:
-        from learngame.fsutil import write_marked_block
+        from learngame.infra.fsutil import write_marked_block
 
         doc = Path(doc)
         why = doc_problem(doc)

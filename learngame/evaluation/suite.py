@@ -22,12 +22,13 @@ import torch
 from tensordict import TensorDict
 from torch import Tensor
 
-from learngame.config import CARTESIAN, POLAR, ConfigError
 from learngame.evaluation.config import EntryConfig, EvalSuiteConfig, resolve_checkpoint
+from learngame.game.config import CARTESIAN, POLAR
 from learngame.game.dynamics import nominal_obstacle
+from learngame.game.scenario import dtype_of, sample_params, scenario_params
 from learngame.game.sensitivity import pursuer_rcs, risk_rate
+from learngame.infra.config import ConfigError
 from learngame.rollout import Latency, Record, RowSplit, StepData, max_steps, rollout
-from learngame.scenario import dtype_of, sample_params, scenario_params
 
 EXPENSIVE = ("rhc", "deceptive")
 """Registry names of the planning experts (the batching and the worker split are arranged around them)."""
@@ -128,9 +129,9 @@ def build_scenarios(cfg: EvalSuiteConfig) -> Scenarios:
 
 
 def _draw_rho(cfg: EvalSuiteConfig, base: TensorDict, S: int, K: int) -> Tensor:
-    """True rho ``[S, K, 2]``: the one sampler (:func:`learngame.uncertainty.sample_true_rho`) on every
+    """True rho ``[S, K, 2]``: the one sampler (:func:`learngame.game.uncertainty.sample_true_rho`) on every
     (scenario, draw); with ``keep_scenario_rho`` draw 0 is the scenario's own rho."""
-    from learngame.uncertainty import sample_true_rho
+    from learngame.game.uncertainty import sample_true_rho
 
     gen = torch.Generator().manual_seed(_seed(cfg.seed, 3))
     rows = base[torch.arange(S).repeat_interleave(K)]
@@ -430,7 +431,7 @@ def play_all(
 ) -> list[GroupResult]:
     """Every group of :func:`plan_groups`, in this process (``workers = 1``: one bar over all of them), in
     ``cfg.workers`` processes (the costliest groups first, each with its own bar), or with a Ray ``backend``
-    (:class:`learngame.scale.Backend`) one Ray task per group (the same groups, so the same numbers)."""
+    (:class:`learngame.infra.scale.Backend`) one Ray task per group (the same groups, so the same numbers)."""
     groups = plan_groups(pairings, entries)
     if record and (cfg.workers > 1 or (backend is not None and not backend.is_local)):
         raise ValueError("evaluate: recording decisions needs workers = 1 and the local backend")
@@ -471,7 +472,7 @@ def _play_on(backend: Any, cfg: EvalSuiteConfig, scen: Scenarios, entries: dict[
              groups: list[list[Pairing]], record_states: bool, progress: bool) -> list[GroupResult]:
     from functools import partial
 
-    from learngame.scale import run_chunks
+    from learngame.infra.scale import run_chunks
 
     order = sorted(range(len(groups)), key=lambda i: -group_cost(groups[i], entries))  # costliest first
     bar = _bar(len(pairings_of(groups)) * scen.E * max_steps(scen.params), "evaluate (ray)") if progress else None

@@ -193,10 +193,10 @@ def random_info(game: str, B: int, seed: int = 0, dtype: torch.dtype = torch.flo
     ``[0, 5]``, current positions uniform in the start boxes and clear of the obstacle the deciding
     player's constraint uses (rejection), the evader info set (it holds everything; the pursuer's
     problems only read his keys)."""
-    from learngame.config import DistributionConfig, ScenarioConfig
+    from learngame.game.config import DistributionConfig, ScenarioConfig
     from learngame.game.dynamics import nominal_obstacle as nom
     from learngame.game.dynamics import true_obstacle as tru
-    from learngame.scenario import sample_params
+    from learngame.game.scenario import sample_params
 
     models = {"P_r_cartesian": [["rho_1", "rho_2"], ["rho_1"], ["rho_2"]], "P_r_polar": [["speed"], ["heading"],
               ["speed", "heading"]]}.get(game, [["rho_1", "rho_2"]])

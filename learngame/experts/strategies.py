@@ -21,15 +21,16 @@ import torch
 from tensordict import TensorDict
 from torch import Tensor
 
-from learngame.config import ConfigError, ScenarioConfig
 from learngame.experts.gauss_seidel import GameSolution, GSOptions, solve_deceptive, solve_game
 from learngame.experts.solver import SolverOptions
+from learngame.game.config import ScenarioConfig
 from learngame.game.dynamics import heading_to_velocity
+from learngame.game.info import PURSUER_KEYS
 from learngame.game.sensitivity import RELEVANCE_FUNCTIONS
-from learngame.info import PURSUER_KEYS
+from learngame.infra.config import ConfigError
+from learngame.infra.threads import small_tensor_threads
 from learngame.strategies.base import Strategy
 from learngame.strategies.registry import settings_from
-from learngame.threads import small_tensor_threads
 
 
 @dataclass

@@ -7,7 +7,7 @@ a first run never looks hung:
 
 - :func:`watch_compiles` installs a numba event listener: when numba starts compiling (a cache miss; loading
   from the cache is silent) it prints what is happening at once, then a progress line at most every
-  :data:`learngame.progress.HEARTBEAT_S` seconds (functions compiled so far, the one being compiled) until it is done;
+  :data:`learngame.infra.progress.HEARTBEAT_S` seconds (functions compiled so far, the one being compiled) until it is done;
 - :func:`ensure_compiled` plays one decision of each expert game (P_r against E_d, then P_o against E_o) on a
   tiny scenario, one stage after the other, so the compile happens at a known point, before a command's real
   work, with a line per stage. The strategy registry calls it the first time it builds a numba-backed
@@ -24,8 +24,8 @@ import time
 from collections.abc import Callable
 
 from learngame import progress
-from learngame.progress import quiet_guard  # noqa: F401 - quiet_guard is re-exported
-from learngame.progress import say as _say
+from learngame.infra.progress import quiet_guard  # noqa: F401 - quiet_guard is re-exported
+from learngame.infra.progress import say as _say
 
 COMPILE_ESTIMATE_S = 240
 """CPU seconds of the first compile, measured on a fresh clone (149 functions; 4 min 1 s of user CPU for the
@@ -133,8 +133,8 @@ def _stage_games() -> list[tuple[str, dict]]:
 def _play(stage: dict) -> None:
     import torch
 
-    from learngame.config import ScenarioConfig
-    from learngame.scenario import scenario_params
+    from learngame.game.config import ScenarioConfig
+    from learngame.game.scenario import scenario_params
     from learngame.simulate import simulate
     from learngame.strategies.registry import make_strategy
 

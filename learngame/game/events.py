@@ -14,14 +14,20 @@ cut the circle between samples, so ``continuous`` is the strict referee.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from enum import IntEnum
 
+import numpy as np
 import torch
 from torch import Tensor
 
 
 class Outcome(IntEnum):
-    """Integer outcome codes stored in tensors (``running`` = 0 means the game goes on)."""
+    """Integer outcome codes stored in tensors (``running`` = 0 means the game goes on).
+
+    The member names are the one outcome vocabulary of tables, JSON and figures; convert with
+    :meth:`name_of` / :meth:`code_of`, count with :func:`outcome_counts` (never by index arithmetic).
+    """
 
     running = 0
     capture = 1
@@ -29,8 +35,36 @@ class Outcome(IntEnum):
     evader_collision = 3
     timeout = 4
 
+    @classmethod
+    def events(cls) -> tuple[Outcome, ...]:
+        """The four ways a game ends, in order of precedence (every member but ``running``)."""
+        return tuple(o for o in cls if o is not cls.running)
 
-EVENTS = ("capture", "pursuer_collision", "evader_collision", "timeout")
+    @classmethod
+    def name_of(cls, code: int | Tensor) -> str:
+        """Outcome code -> its name (``running`` for a game still going)."""
+        return cls(int(code)).name
+
+    @classmethod
+    def code_of(cls, name: str) -> int:
+        """Outcome name -> its code (``running``, 0, for a name that is not an outcome)."""
+        return int(cls.__members__.get(name, cls.running))
+
+
+EVENTS = tuple(o.name for o in Outcome.events())
+"""``capture``, ``pursuer_collision``, ``evader_collision``, ``timeout``."""
+
+
+def outcome_counts(outcome: Tensor | np.ndarray | Sequence[int]) -> dict[str, int]:
+    """Episodes per outcome name, every one of :data:`EVENTS` (zeros included): the one outcome counter."""
+    oc = np.asarray(outcome.cpu() if isinstance(outcome, Tensor) else outcome)
+    return {o.name: int((oc == int(o)).sum()) for o in Outcome.events()}
+
+
+def observed_counts(outcome: Tensor | np.ndarray | Sequence[int]) -> dict[str, int]:
+    """Episodes per outcome that occurs (``running`` included), in code order: a chunk's ``meta.json``."""
+    codes, counts = np.unique(np.asarray(outcome.cpu() if isinstance(outcome, Tensor) else outcome), return_counts=True)
+    return {Outcome.name_of(c): int(n) for c, n in zip(codes.tolist(), counts.tolist())}
 
 
 def first_crossing_time(

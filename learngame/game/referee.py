@@ -130,7 +130,7 @@ def check_strategy_action(
 
 
 def initial_state(params: TensorDict) -> TensorDict:
-    """State at ``t = 0`` from a params TensorDict (see :mod:`learngame.scenario`)."""
+    """State at ``t = 0`` from a params TensorDict (see :mod:`learngame.game.scenario`)."""
     B = params.batch_size
     dt = params["dt"]
     zeros = torch.zeros(B, dtype=dt.dtype, device=dt.device)

@@ -9,7 +9,7 @@ The header records the format version, architecture, input size, normalisation, 
 set keys, feature names, the training config, dataset and code provenance (git commit, package versions),
 validation metrics and (format 2) ``tensors``: the dtype, shape and SHA-256 of every tensor's bytes.
 ``header_sha256`` is the SHA-256 of the header text. Writes serialise in memory and then go through
-:func:`learngame.fsutil.write_bytes_atomic` (temp file, fsync, ``os.replace``), so a reader sees either the
+:func:`learngame.infra.fsutil.write_bytes_atomic` (temp file, fsync, ``os.replace``), so a reader sees either the
 old file or the complete new one, a full disk is an ``OSError`` naming the file, and a writer killed
 mid-save leaves a temp file that the next save into the folder removes.
 
@@ -37,8 +37,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from learngame.config import ConfigError, to_dict
-from learngame.fsutil import remove_stale_tmp, torch_save_atomic
+from learngame.infra.config import ConfigError, to_dict
+from learngame.infra.fsutil import remove_stale_tmp, torch_save_atomic
 from learngame.policies.features import FEATURE_KINDS, INFO_KEYS, policy_input_dim, policy_input_names
 from learngame.policies.mlp import ACTIVATIONS, HeadingPolicy, PolicyConfig, PolicyStrategy
 
@@ -117,7 +117,7 @@ def _jsonable(obj: Any, what: str) -> Any:
 
 
 def _provenance() -> dict[str, Any]:
-    from learngame.runs import git_commit, package_versions
+    from learngame.infra.runs import git_commit, package_versions
 
     return {
         "git_commit": git_commit(),
@@ -296,7 +296,7 @@ def _read(path: Path) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
 
 
 def _q(value: Any) -> str:
-    from learngame.config import quote
+    from learngame.infra.config import quote
 
     return quote(value, 80)
 

@@ -31,6 +31,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from learngame.infra.digest import file_sha256
 from learngame.policies.checkpoint import CheckpointError, load_policy
 from learngame.policies.fast import FusedPolicy, PackedStrategy
 from learngame.policies.packing import DTYPE, LAYOUT_VERSION, info_columns, info_dim
@@ -52,17 +53,9 @@ class ExportError(CheckpointError):
     """An exported policy cannot be written or used; the one-line message names the file."""
 
 
-def file_sha256(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with Path(path).open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def export_metadata(checkpoint: str | Path, header: dict[str, Any], fmt: str) -> dict[str, Any]:
     """What an exported file records about itself and the checkpoint it came from."""
-    from learngame.runs import package_versions
+    from learngame.infra.runs import package_versions
 
     player, memory = header["player"], bool(header["architecture"].get("memory", False))
     text = json.dumps(header, sort_keys=True)
@@ -84,11 +77,11 @@ def export_metadata(checkpoint: str | Path, header: dict[str, Any], fmt: str) ->
 
 def _example(player: str, memory: bool, batch: int = 3) -> Tensor:
     """A valid packed batch (``batch > 1``: the traced batch size stays symbolic)."""
-    from learngame.config import DistributionConfig, ScenarioConfig
+    from learngame.game.config import DistributionConfig, ScenarioConfig
+    from learngame.game.info import info_for
     from learngame.game.referee import initial_state
-    from learngame.info import info_for
+    from learngame.game.scenario import sample_params
     from learngame.policies.packing import pack_info
-    from learngame.scenario import sample_params
 
     params = sample_params(DistributionConfig(), ScenarioConfig(), batch, torch.Generator().manual_seed(0))
     prev = torch.full((batch, 2), torch.nan, dtype=DTYPE) if memory else None
@@ -97,7 +90,7 @@ def _example(player: str, memory: bool, batch: int = 3) -> Tensor:
 
 def export_policy(checkpoint: str | Path, fmt: str, out: str | Path) -> Path:
     """Write ``checkpoint``'s policy as a self-contained ``fmt`` program to ``out`` (atomically); returns ``out``."""
-    from learngame.fsutil import write_bytes_atomic
+    from learngame.infra.fsutil import write_bytes_atomic
 
     if fmt not in FORMATS:
         raise ExportError(f"--format: unknown {fmt!r}; choose from {', '.join(FORMATS)}")

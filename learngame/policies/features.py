@@ -1,9 +1,9 @@
 """Observation features of the learned policies, built ONLY from one player's information set (Sec. 2).
 
-``pursuer_features`` reads exactly the keys of :data:`learngame.info.PURSUER_KEYS` (never the true ``rho``
+``pursuer_features`` reads exactly the keys of :data:`learngame.game.info.PURSUER_KEYS` (never the true ``rho``
 or the true obstacle ``x_w``): the first thing it does is ``info.select(*PURSUER_KEYS)``, so anything
 else in the TensorDict is invisible to it, and a missing key fails loudly. Likewise ``evader_features``
-reads only :data:`learngame.info.EVADER_KEYS`.
+reads only :data:`learngame.game.info.EVADER_KEYS`.
 
 The pursuer is risk-conditioned: the three unique entries of his risk weight ``Q [2, 2]`` (eq.
 risk_measure), the uncertainty mask (which parameters he treats as uncertain, ``diag Q > 0``) and the
@@ -31,8 +31,8 @@ from tensordict import TensorDict
 from torch import Tensor
 
 from learngame.game.dynamics import constraint_g, nominal_obstacle, true_obstacle
+from learngame.game.info import EVADER_KEYS, PURSUER_KEYS
 from learngame.game.sensitivity import pursuer_rcs, risk_rate
-from learngame.info import EVADER_KEYS, PURSUER_KEYS
 
 PURSUER_FEATURES: tuple[str, ...] = (
     "dx_e_1", "dx_e_2", "dist_e", "los_e_1", "los_e_2",

@@ -15,7 +15,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import Tensor, nn
 
-from learngame.config import ConfigError
+from learngame.infra.config import ConfigError
 from learngame.policies.features import (
     FEATURE_KINDS,
     INFO_KEYS,

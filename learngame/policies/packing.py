@@ -1,7 +1,7 @@
 """A player's information set as one flat tensor: the input layout of the fast path and the exported programs.
 
 Deployed controllers take a plain array, not a TensorDict, so the information set ``I_P`` / ``I_E``
-(:mod:`learngame.info`) is laid out as the columns of one ``[B, D]`` float64 tensor (float64 because the
+(:mod:`learngame.game.info`) is laid out as the columns of one ``[B, D]`` float64 tensor (float64 because the
 library's features are computed in the information set's float64 before the network's float32 input cast;
 the programs reproduce that). Layout version :data:`LAYOUT_VERSION`::
 
@@ -30,7 +30,7 @@ import torch
 from tensordict import TensorDictBase
 from torch import Tensor
 
-from learngame.info import EVADER_KEYS, PURSUER_KEYS
+from learngame.game.info import EVADER_KEYS, PURSUER_KEYS
 
 LAYOUT_VERSION = 1
 """Version of the column layout below; exported files record it and loaders refuse another."""

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from learngame.config import ConfigError
+from learngame.infra.config import ConfigError
 
 
 def _check_prob(value: float, key: str) -> float:

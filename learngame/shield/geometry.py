@@ -78,7 +78,7 @@ class Lookahead:
 
 
 def lookahead_model(player: str, info: TensorDict, steps: int) -> Lookahead:
-    """:class:`Lookahead` from the player's information set only (:mod:`learngame.info`).
+    """:class:`Lookahead` from the player's information set only (:mod:`learngame.game.info`).
 
     The pursuer's obstacle is :func:`~learngame.game.dynamics.nominal_obstacle` (``x_w0``, ``rho_bar``): his
     information set has no ``rho``. The evader's is :func:`~learngame.game.dynamics.true_obstacle` (``rho``).

@@ -27,10 +27,11 @@ import torch
 from tensordict import TensorDict
 from torch import Tensor
 
-from learngame.config import ConfigError, ScenarioConfig
+from learngame.game.config import ScenarioConfig
+from learngame.game.info import PURSUER_KEYS
 from learngame.game.referee import SPEED_RTOL, ActionError, check_strategy_action, strategy_label
 from learngame.game.sensitivity import RELEVANCE_FUNCTIONS
-from learngame.info import PURSUER_KEYS
+from learngame.infra.config import ConfigError
 from learngame.shield.geometry import (
     EDGE,
     PROJECT,

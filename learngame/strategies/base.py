@@ -1,7 +1,7 @@
 """The Strategy interface and the baseline strategies.
 
 A strategy is called with a player's information set (a TensorDict of batch ``[B]``, see
-:mod:`learngame.info`) and returns a TensorDict with at least ``"action"`` (velocity ``[B, 2]``).
+:mod:`learngame.game.info`) and returns a TensorDict with at least ``"action"`` (velocity ``[B, 2]``).
 Strategies that plan may add ``"lookahead"`` (their own predicted positions ``[B, N, 2]``) and
 ``"lookahead_opponent"`` (the opponent's, ``[B, N, 2]``) for the green curves of the paper's figures.
 Stateful strategies (warm starts) clear their memory in :meth:`Strategy.reset`.

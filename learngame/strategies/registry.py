@@ -14,7 +14,8 @@ import importlib
 from collections.abc import Callable
 from typing import Any
 
-from learngame.config import ConfigError, ScenarioConfig, check_device, from_dict, quote
+from learngame.game.config import ScenarioConfig
+from learngame.infra.config import ConfigError, check_device, from_dict, quote
 from learngame.strategies.base import Flee, PurePursuit, Strategy
 
 Factory = Callable[[str, dict[str, Any], ScenarioConfig], Strategy]
@@ -67,9 +68,9 @@ def make_strategy(
     if not isinstance(spec, str):
         raise ConfigError(f"{player}.strategy: expected a strategy name, got {quote(spec)}")
     if spec.startswith("checkpoint:"):
+        from learngame.infra.resources import resolve_checkpoint
         from learngame.policies.checkpoint import load_policy
         from learngame.policies.export import detect_format, load_exported
-        from learngame.resources import resolve_checkpoint
 
         if settings:
             raise ConfigError(f"{player}.settings.{next(iter(settings))}: a checkpoint policy takes no settings")

@@ -7,11 +7,12 @@
 - :mod:`~learngame.training.fit`: optimiser, LR schedules, early stopping, the resumable supervised fit loop.
 - :mod:`~learngame.training.bookkeeping`: run directory, checkpoints with provenance, atomic resume state.
 - :mod:`~learngame.training.plots`: learning-curve figures.
-- the true obstacle velocity drawn around ``rho_bar`` is :mod:`learngame.uncertainty` (re-exported here), the
+- the true obstacle velocity drawn around ``rho_bar`` is :mod:`learngame.game.uncertainty` (re-exported here), the
   one sampler that the evaluation harness uses too; evaluation games and their statistics are
   :mod:`learngame.evaluation` (the trainers' ``--evaluate`` modes call it).
 """
 
+from learngame.game.uncertainty import TrueRhoConfig, sample_true_rho, with_true_rho
 from learngame.training.bookkeeping import (
     LOGGERS,
     TrainingRun,
@@ -34,7 +35,6 @@ from learngame.training.losses import (
     total_loss,
 )
 from learngame.training.plots import Panel, plot_curves
-from learngame.uncertainty import TrueRhoConfig, sample_true_rho, with_true_rho
 
 __all__ = [
     "HEADING_LOSSES",

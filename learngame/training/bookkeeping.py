@@ -1,6 +1,6 @@
 """Run bookkeeping shared by the trainers: run directory, checkpoints with provenance, resume state, loggers.
 
-A :class:`TrainingRun` is a :class:`learngame.runs.RunDir` (``config.yaml``, ``meta.json``, metrics CSV/JSON,
+A :class:`TrainingRun` is a :class:`learngame.infra.runs.RunDir` (``config.yaml``, ``meta.json``, metrics CSV/JSON,
 figures) plus
 
 - ``checkpoints/``: policies written by :func:`learngame.policies.checkpoint.save_policy`, whose header
@@ -15,7 +15,6 @@ figures) plus
 from __future__ import annotations
 
 import datetime as _dt
-import hashlib
 import json
 import os
 import sys
@@ -25,31 +24,26 @@ from typing import Any
 import torch
 import yaml
 
-from learngame.config import ConfigError, to_dict
-from learngame.runs import RunDir, _jsonable, git_commit
+from learngame.infra.config import ConfigError, to_dict
+from learngame.infra.digest import sources_sha256
+from learngame.infra.runs import RunDir, _jsonable, git_commit
 
 IGNORED_ON_RESUME = ("progress", "logger", "tensorboard")
 """Config keys a resumed run may change (they do not affect any number)."""
 
 
 def expert_source_digest() -> str:
-    """SHA-256 of the expert solvers' sources (learngame/experts/*.py): which expert version labelled the data."""
-    import learngame
-
-    h = hashlib.sha256()
-    for f in sorted((Path(learngame.__file__).parent / "experts").glob("*.py")):
-        h.update(f.name.encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()
+    """SHA-256 of the expert solvers' sources (``learngame/experts/**/*.py``): which expert version labelled the data."""
+    return sources_sha256("experts")
 
 
 def atomic_save(obj: Any, path: str | Path) -> Path:
-    """``torch.save`` to ``path`` atomically and durably (:func:`learngame.fsutil.torch_save_atomic`).
+    """``torch.save`` to ``path`` atomically and durably (:func:`learngame.infra.fsutil.torch_save_atomic`).
 
     A reader (or a resumed run) sees the previous complete file or the new one, never a partial one; a failed
     write (a full disk) is an ``OSError`` naming the file and leaves no temporary file behind.
     """
-    from learngame.fsutil import torch_save_atomic
+    from learngame.infra.fsutil import torch_save_atomic
 
     return torch_save_atomic(obj, path)
 

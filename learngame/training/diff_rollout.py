@@ -28,8 +28,8 @@ from tensordict import TensorDict
 from torch import Tensor
 
 from learngame.game.events import Outcome
+from learngame.game.info import evader_info, pursuer_info
 from learngame.game.referee import initial_state, referee_step
-from learngame.info import evader_info, pursuer_info
 from learngame.policies.mlp import PolicyStrategy
 from learngame.simulate import act_running, max_steps
 from learngame.strategies.base import Strategy

@@ -23,7 +23,7 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 
-from learngame.config import ConfigError
+from learngame.infra.config import ConfigError
 
 SCHEDULES = ("constant", "cosine", "step")
 

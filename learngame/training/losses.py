@@ -26,7 +26,6 @@ from tensordict import TensorDict
 from torch import Tensor, nn
 from torchrl.objectives import LossModule
 
-from learngame.config import ConfigError
 from learngame.evaluation.imitation import heading_error_deg
 from learngame.game.dynamics import (
     capture_distance,
@@ -38,6 +37,7 @@ from learngame.game.dynamics import (
 )
 from learngame.game.events import Outcome
 from learngame.game.sensitivity import pursuer_rcs, risk_rate
+from learngame.infra.config import ConfigError
 
 # ======================================================================================================
 # Heading losses (behaviour cloning)

@@ -85,7 +85,7 @@ def plot_curves(
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
     fig.tight_layout()
-    from learngame.fsutil import save_figure
+    from learngame.infra.fsutil import save_figure
 
     path = save_figure(fig, path, dpi=110)  # atomic; a full disk names the file
     plt.close(fig)

@@ -1,4 +1,4 @@
-"""The Ray side of :func:`learngame.scale.run_chunks`: one plain Ray task per chunk (imported only for ``ray``).
+"""The Ray side of :func:`learngame.infra.scale.run_chunks`: one plain Ray task per chunk (imported only for ``ray``).
 
 Why plain tasks, not torchrl's Ray collector: the collector streams frames of a policy-driven env to a
 trainer; our chunks are whole batched closed-loop games of two experts under the referee whose output is a
@@ -21,8 +21,8 @@ from typing import Any
 
 import ray
 
-from learngame.config import ConfigError
-from learngame.scale import Backend, ChunkFailedError
+from learngame.infra.config import ConfigError
+from learngame.infra.scale import Backend, ChunkFailedError
 
 FAULT_ENV = "LEARNGAME_RAY_FAULT"
 """Fault injection (tests): JSON ``{"label": "chunk 1 of DIR", "dir": DIR, "times": 1}`` makes the worker
@@ -49,7 +49,7 @@ def _set_threads(n: int) -> None:
     """One worker, ``n`` CPUs: torch's intra-op pool, the library's loops and numba get exactly ``n`` threads."""
     import torch
 
-    from learngame.threads import set_loop_threads
+    from learngame.infra.threads import set_loop_threads
 
     torch.set_num_threads(n)
     set_loop_threads(n)

@@ -2,7 +2,7 @@
 
 A run directory (``runs/<name>-<timestamp>`` or the ``--out`` folder) holds
 
-- ``config.yaml``: the resolved configuration (:func:`learngame.config.to_dict` of the dataclass),
+- ``config.yaml``: the resolved configuration (:func:`learngame.infra.config.to_dict` of the dataclass),
 - ``meta.json``: seed, command line, library versions, git commit, device, start and end time,
 - metrics as CSV and JSON (:meth:`RunDir.write_metrics`), and figures / artefacts under :meth:`RunDir.path`.
 
@@ -35,8 +35,8 @@ from typing import Any
 
 import yaml
 
-from learngame.config import ConfigError
-from learngame.fsutil import torch_save_atomic, with_path, write_text_atomic
+from learngame.infra.config import ConfigError
+from learngame.infra.fsutil import torch_save_atomic, with_path, write_text_atomic
 
 VERSIONED_PACKAGES = ("torch", "torchrl", "tensordict", "gymnasium", "numpy", "learngame")
 
@@ -45,7 +45,7 @@ def seed_everything(seed: int, device: str = "cpu") -> Any:
     """Seed Python's, NumPy's and torch's global generators; return a fresh ``torch.Generator``.
 
     The returned generator lives on ``device`` (CPU by default, so sampled scenarios are the same on
-    every device, see :func:`learngame.scenario.sample_params`). Same seed -> same numbers.
+    every device, see :func:`learngame.game.scenario.sample_params`). Same seed -> same numbers.
     """
     import numpy as np
     import torch
@@ -95,7 +95,7 @@ def _jsonable(x: Any) -> Any:
     import dataclasses
 
     if dataclasses.is_dataclass(x) and not isinstance(x, type):
-        from learngame.config import to_dict
+        from learngame.infra.config import to_dict
 
         return _jsonable(to_dict(x))
     if isinstance(x, Mapping):
@@ -204,7 +204,7 @@ class RunDir:
         return p
 
     def write_config(self, config: Any, name: str = "config.yaml") -> Path:
-        """Write the resolved config (dataclass via :func:`learngame.config.to_dict`, or a mapping) as YAML."""
+        """Write the resolved config (dataclass via :func:`learngame.infra.config.to_dict`, or a mapping) as YAML."""
         data = _jsonable(config)
         p = self.path(name)
         write_text_atomic(p, yaml.safe_dump(data, sort_keys=False))
@@ -316,7 +316,7 @@ def failure_status(e: BaseException | None) -> str:
     """``meta.json``'s ``status`` after ``e``: ``interrupted`` for Ctrl-C, else ``failed: <Type>: <message>``."""
     if isinstance(e, KeyboardInterrupt):
         return "interrupted"
-    from learngame.config import one_line
+    from learngame.infra.config import one_line
 
     return f"failed: {type(e).__name__}: {one_line(e, 300)}" if e is not None else "failed"
 

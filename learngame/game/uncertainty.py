@@ -16,8 +16,8 @@ import torch
 from tensordict import TensorDict
 from torch import Tensor
 
-from learngame.config import ConfigError
 from learngame.game.sensitivity import cartesian_to_polar, polar_to_cartesian
+from learngame.infra.config import ConfigError
 
 KINDS = ("disc", "gaussian", "model", "polar_gaussian")
 

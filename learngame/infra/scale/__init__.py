@@ -4,7 +4,7 @@ Expert generation, DAgger relabelling and evaluation are maps over independent i
 rollout batches, evaluation groups) whose results depend only on the item and the seed. :func:`run_chunks`
 runs one such map on a :class:`Backend`; both backends call the very same per-item function, so the results
 are the same bit for bit whichever runs them. Ray is optional (``pip install -e ".[ray]"``) and imported only
-when ``backend="ray"`` is asked for (:mod:`learngame.scale.ray_backend`). See ``docs/scaling.md``.
+when ``backend="ray"`` is asked for (:mod:`learngame.infra.scale.ray_backend`). See ``docs/scaling.md``.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from learngame.config import ConfigError
+from learngame.infra.config import ConfigError
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -92,7 +92,7 @@ def run_chunks(
                 on_result(item, res)
             out.append(res)
         return out
-    from learngame.scale.ray_backend import run_ray
+    from learngame.infra.scale.ray_backend import run_ray
 
     return run_ray(fn, items, backend, on_result, label)
 

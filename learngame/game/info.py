@@ -10,6 +10,11 @@ from __future__ import annotations
 
 from tensordict import TensorDict
 
+PLAYERS = ("pursuer", "evader")
+"""The two players, in the order every table, record and loop uses."""
+OTHER = {"pursuer": "evader", "evader": "pursuer"}
+"""Each player's opponent."""
+
 COMMON_KEYS = ("x_p", "x_e", "x_w0", "rho_bar", "t", "u_c", "v_c", "eps", "r_o", "dt")
 PURSUER_KEYS = COMMON_KEYS + ("Q", "polar")
 EVADER_KEYS = COMMON_KEYS + ("rho",)

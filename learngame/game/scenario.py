@@ -12,7 +12,7 @@ import math
 import torch
 from tensordict import TensorDict
 
-from learngame.config import CARTESIAN, POLAR, DistributionConfig, ScenarioConfig
+from learngame.game.config import CARTESIAN, POLAR, DistributionConfig, ScenarioConfig
 
 SCALAR_KEYS = ("u_c", "v_c", "eps", "r_o", "dt", "t_max")
 VECTOR_KEYS = ("x_p0", "x_e0", "x_w0", "rho_bar", "rho")
