@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"learngame: error: --max-hours: must be > 0, got {args.max_hours}", file=sys.stderr)
             return 2
         os.environ["LEARNGAME_MAX_HOURS"] = str(args.max_hours)
-    from learngame import runs
+    from learngame.infra import runs
 
     runs.set_command(args.command)
     try:

@@ -25,8 +25,8 @@ import torch
 import learngame.infra.fsutil as fs
 import trainers.dataset_store as store
 import trainers.generate as gen
-from learngame import runs
 from learngame.cli import main
+from learngame.infra import runs
 from learngame.infra.config import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -549,7 +549,7 @@ def test_quiet_guard_speaks_during_a_silent_stretch(monkeypatch):
     import subprocess as sp
 
     code = ("import time, sys\n"
-            "from learngame import progress\n"
+            "from learngame.infra import progress\n"
             "progress.HEARTBEAT_S, progress.POLL_S = 0.3, 0.05\n"
             "t0 = time.monotonic()\n"
             "with progress.quiet_guard('loading torch'):\n"
@@ -612,8 +612,8 @@ def test_numba_compiles_are_announced_with_heartbeats(monkeypatch):
     pytest.importorskip("numba")
     from numba import njit
 
-    from learngame import progress
     from learngame.experts import warmup
+    from learngame.infra import progress
 
     said: list[str] = []
     watch = warmup._CompileWatch(said.append)

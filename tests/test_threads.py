@@ -8,9 +8,9 @@ import pytest
 import torch
 
 import learngame  # noqa: F401  (registers the gymnasium ids)
-from learngame import threads
 from learngame.game.config import ScenarioConfig
 from learngame.game.scenario import scenario_params
+from learngame.infra import threads
 from learngame.infra.threads import loop_threads, set_loop_threads, small_tensor_threads
 from learngame.simulate import simulate
 from learngame.strategies.base import Flee, PurePursuit

@@ -29,8 +29,7 @@ from learngame.game.info import PURSUER_KEYS
 from learngame.game.sensitivity import RELEVANCE_FUNCTIONS
 from learngame.infra.config import ConfigError
 from learngame.infra.threads import small_tensor_threads
-from learngame.strategies.base import Strategy
-from learngame.strategies.registry import settings_from
+from learngame.strategies.base import Strategy, settings_from
 
 
 @dataclass

@@ -23,7 +23,7 @@ import threading
 import time
 from collections.abc import Callable
 
-from learngame import progress
+from learngame.infra import progress
 from learngame.infra.progress import quiet_guard  # noqa: F401 - quiet_guard is re-exported
 from learngame.infra.progress import say as _say
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -46,7 +47,7 @@ from learngame.shield.geometry import (
     project_heading,
     unit,
 )
-from learngame.strategies.base import Strategy
+from learngame.strategies.base import Strategy, settings_from
 
 PREFIX = "shielded:"
 _PURSUER_KEYS = frozenset(PURSUER_KEYS)
@@ -470,9 +471,11 @@ def _reprefix(err: ConfigError, player: str, key: str) -> ConfigError:
 
 
 def make_shielded(player: str, inner_spec: str, settings: dict[str, Any], scenario: ScenarioConfig,
-                  device: str = "cpu") -> ShieldedStrategy:
-    """Registry factory of ``shielded:<inner_spec>`` (:class:`ShieldSettings`); errors name the setting."""
-    from learngame.strategies.registry import make_strategy, settings_from
+                  device: str = "cpu", *, build: Callable[..., Strategy]) -> ShieldedStrategy:
+    """Registry factory of ``shielded:<inner_spec>`` (:class:`ShieldSettings`); errors name the setting.
+
+    ``build`` is the registry's ``make_strategy`` (passed in, so the shield stays below the registry): it makes
+    the wrapped strategy and the fallback expert by name."""
 
     if not inner_spec:
         raise ConfigError(f"{player}.strategy: 'shielded:' needs the spec of the strategy it wraps, e.g. shielded:pure_pursuit")
@@ -482,14 +485,14 @@ def make_shielded(player: str, inner_spec: str, settings: dict[str, Any], scenar
     if cfg.expert == "deceptive" and player != "evader":
         raise ConfigError(f"{player}.settings.expert: 'deceptive' is the evader's expert (E_d)")
     try:
-        inner = make_strategy(player, inner_spec, cfg.inner_settings, scenario, device)
+        inner = build(player, inner_spec, cfg.inner_settings, scenario, device)
     except ConfigError as e:
         raise _reprefix(e, player, "inner_settings") from None
     expert = None
     if cfg.fallback == "rhc":
         spec = cfg.expert or _default_expert(player, inner)
         try:
-            expert = make_strategy(player, spec, {"margin": cfg.margin, **cfg.expert_settings}, scenario, device)
+            expert = build(player, spec, {"margin": cfg.margin, **cfg.expert_settings}, scenario, device)
         except ConfigError as e:
             raise _reprefix(e, player, "expert_settings") from None
     return ShieldedStrategy(player, inner, cfg, scenario.relevance, expert)

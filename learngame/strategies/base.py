@@ -10,13 +10,14 @@ Stateful strategies (warm starts) clear their memory in :meth:`Strategy.reset`.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import torch
 from tensordict import TensorDict
 from torch import Tensor
 
 from learngame.game.dynamics import pure_pursuit_velocity
+from learngame.infra.config import from_dict
 
 
 class Strategy(ABC):
@@ -70,3 +71,11 @@ def unit_heading(action: Tensor, speed: Tensor) -> Tensor:
     """Project any 2-D command onto the speed circle ``|a| = speed`` (headings are what players choose)."""
     n = torch.linalg.vector_norm(action, dim=-1, keepdim=True).clamp_min(1e-12)
     return action / n * speed.unsqueeze(-1)
+
+
+def settings_from(cls: type, player: str, settings: dict[str, Any]) -> Any:
+    """Typed settings dataclass from a mapping, with keys named ``<player>.settings.<key>`` in errors."""
+    cfg = from_dict(cls, settings, f"{player}.settings")
+    if hasattr(cfg, "validate"):
+        cfg.validate(f"{player}.settings")
+    return cfg

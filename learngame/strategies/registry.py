@@ -15,8 +15,8 @@ from collections.abc import Callable
 from typing import Any
 
 from learngame.game.config import ScenarioConfig
-from learngame.infra.config import ConfigError, check_device, from_dict, quote
-from learngame.strategies.base import Flee, PurePursuit, Strategy
+from learngame.infra.config import ConfigError, check_device, quote
+from learngame.strategies.base import Flee, PurePursuit, Strategy, settings_from  # noqa: F401 (re-exported)
 
 Factory = Callable[[str, dict[str, Any], ScenarioConfig], Strategy]
 
@@ -82,7 +82,7 @@ def make_strategy(
     elif spec.startswith("shielded:"):  # any spec behind the safety shield (learngame.shield, docs/shield.md)
         from learngame.shield.strategy import make_shielded
 
-        strat = make_shielded(player, spec.split(":", 1)[1], settings, scenario, device)
+        strat = make_shielded(player, spec.split(":", 1)[1], settings, scenario, device, build=make_strategy)
     else:
         entry = _REGISTRY.get((player, spec))
         if entry is not None and "device" in settings:  # the game's device rule, before the strategy exists
@@ -103,11 +103,3 @@ def make_strategy(
             raise ConfigError(f"{player}.strategy: {quote(spec)} is a {strat.player} strategy")
     strat.spec = spec  # named in errors about its actions (learngame.game.referee.check_strategy_action)
     return strat
-
-
-def settings_from(cls: type, player: str, settings: dict[str, Any]) -> Any:
-    """Typed settings dataclass from a mapping, with keys named ``<player>.settings.<key>`` in errors."""
-    cfg = from_dict(cls, settings, f"{player}.settings")
-    if hasattr(cfg, "validate"):
-        cfg.validate(f"{player}.settings")
-    return cfg
