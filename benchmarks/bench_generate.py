@@ -1,7 +1,7 @@
 """Decisions/s of ``learngame generate`` (and the label chatter of its pursuer data), optionally against
 another git commit in the same run.
 
-Each measurement is one worker subprocess that imports ``trainers.generate`` from a source tree (this
+Each measurement is one worker subprocess that imports ``learngame.jobs.generate`` from a source tree (this
 checkout, or ``--against COMMIT`` checked out with ``git worktree add`` into a temporary folder and put
 first on ``PYTHONPATH``) and runs ``generate`` on that tree's ``configs/generate.yaml`` in-process with
 ``episodes = batch_size = --batch-size`` (one chunk) plus ``--set`` overrides, one thread, no progress bar.
@@ -45,8 +45,9 @@ def worker(root: Path, batch: int, overrides: list[str], out_json: Path) -> None
 
     torch.set_num_threads(1)
     import learngame
+    from learngame.data.records import load_dataset
     from learngame.evaluation.imitation import CHATTER_DEG, expert_turns
-    from trainers.generate import generate, load_dataset, load_generate_config
+    from learngame.jobs.generate import generate, load_generate_config
 
     with tempfile.TemporaryDirectory() as tmp:
         cfg_path = root / "configs" / "generate.yaml"

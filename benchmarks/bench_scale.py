@@ -45,7 +45,7 @@ sys.path.insert(0, str(REPO))
 
 from benchmarks.peers.stats import fmt, mean_ci, rate_ci, ratio_ci  # noqa: E402
 from learngame.infra.scale import Backend, run_chunks  # noqa: E402
-from trainers.generate import completed_chunks, generate, load_generate_config  # noqa: E402
+from learngame.jobs.generate import completed_chunks, generate, load_generate_config  # noqa: E402
 
 
 def _hashes(root: Path) -> dict[int, dict]:

@@ -6,6 +6,7 @@ import torch
 from tensordict import TensorDict
 
 from learngame.game.events import Outcome
+from learngame.game.info import PLAYERS
 from learngame.game.referee import STATE_KEYS, check_strategy_action
 from learngame.infra.threads import small_tensor_threads
 from learngame.rollout import Record, max_steps, rollout
@@ -62,7 +63,7 @@ def simulate(
     pursuer's prediction of the evader, ``lookahead_pe``. One :func:`learngame.rollout.rollout`.
     """
     res = rollout(params, pursuer, evader, mode=mode, progress=progress,
-                  record=Record(state=True, outputs=("pursuer", "evader")))
+                  record=Record(state=True, outputs=PLAYERS))
     dense = res.frames()
     traj = dense.select(*STATE_KEYS, "x_w_nom")
     traj["u"], traj["v"] = dense["pursuer", "action"], dense["evader", "action"]

@@ -19,13 +19,7 @@ from tensordict import TensorDict
 from learngame.evaluation.imitation import heading_error_deg, visited_states
 from learngame.game.scenario import sample_params
 from learngame.infra.config import ConfigError
-from learngame.policies.checkpoint import load_policy, read_header
-from learngame.policies.features import PURSUER_FEATURES, feature_dim
-from learngame.policies.mlp import HeadingPolicy, PolicyConfig, PolicyStrategy
-from learngame.policies.schedules import BetaScheduleConfig, ConstantBeta, ExponentialBeta, LinearBeta
-from learngame.simulate import simulate
-from learngame.strategies.base import Flee, PurePursuit, Strategy
-from trainers.distill import (
+from learngame.jobs.distill import (
     Aggregate,
     angular_loss,
     cosine_loss,
@@ -35,6 +29,12 @@ from trainers.distill import (
     load_distill_config,
     rollout_relabel,
 )
+from learngame.policies.checkpoint import load_policy, read_header
+from learngame.policies.features import PURSUER_FEATURES, feature_dim
+from learngame.policies.mlp import HeadingPolicy, PolicyConfig, PolicyStrategy
+from learngame.policies.schedules import BetaScheduleConfig, ConstantBeta, ExponentialBeta, LinearBeta
+from learngame.simulate import simulate
+from learngame.strategies.base import Flee, PurePursuit, Strategy
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs" / "distill"
@@ -209,7 +209,7 @@ def _imitation(cfg, n: int, seed: int, learned: dict):
 def test_expert_reference_is_the_expert_closed_loop():
     """The harness's recorded expert decisions are the states and commands of simulate's games (same scenarios)."""
     from learngame.evaluation.suite import build_scenarios
-    from trainers.distill import eval_suite
+    from learngame.jobs.distill import eval_suite
 
     cfg = load_distill_config(TINY)
     ref = expert_reference(cfg, 10, 8)
@@ -235,7 +235,7 @@ def test_paired_evaluation_truth():
     assert bad["capture_diff"] == pytest.approx(-same["expert_capture"] / 12) and bad["capture_diff_hi"] < 0
     # Agreement counted independently from simulate's games on the same scenarios.
     from learngame.evaluation.suite import build_scenarios
-    from trainers.distill import eval_suite
+    from learngame.jobs.distill import eval_suite
 
     params = build_scenarios(eval_suite(cfg, 12, 6, {})).params
     traj = simulate(params, Reversed(), Flee(), record_lookahead=False)
@@ -364,8 +364,9 @@ def test_heading_error_matches_arccos():
 
 def test_bc_from_generated_dataset(tmp_path):
     """BC can start from a `learngame generate` dataset: its decisions become the round-0 samples."""
+    from learngame.data.records import load_dataset
     from learngame.game.config import GameConfig, StrategySpec
-    from trainers.generate import GenerateConfig, generate, load_dataset
+    from learngame.jobs.generate import GenerateConfig, generate
 
     cfg = load_distill_config(TINY, FAST + ["dagger.rounds=0", "eval.episodes=0"])
     game = GameConfig(scenario=cfg.scenario, pursuer=StrategySpec("pure_pursuit"), evader=StrategySpec("flee"),
@@ -455,7 +456,7 @@ def test_paired_evaluation_reports_expert_chatter():
 def test_los_policy_distills_from_a_generated_dataset(tmp_path):
     """policy.features=los: features and targets are recomputed from the stored information sets."""
     from learngame.game.config import GameConfig, StrategySpec
-    from trainers.generate import GenerateConfig, generate
+    from learngame.jobs.generate import GenerateConfig, generate
 
     cfg = load_distill_config(TINY, FAST + ["dagger.rounds=1", "dagger.episodes=4", "eval.episodes=4",
                                             "policy.features=los", "augment_mirror=true", "epochs=40", "patience=40"])
@@ -472,7 +473,7 @@ def test_los_policy_distills_from_a_generated_dataset(tmp_path):
 
 
 def test_previous_actions_in_any_record_order():
-    from trainers.distill import previous_actions
+    from learngame.jobs.distill import previous_actions
 
     ep = torch.tensor([0, 0, 0, 1, 1, 2])
     st = torch.tensor([0, 1, 2, 0, 1, 0])

@@ -15,10 +15,10 @@ import pytest
 import torch
 
 from learngame.infra.config import ConfigError
+from learngame.jobs.distill import distill, load_distill_config
 from learngame.policies.checkpoint import load_policy
 from learngame.training.bookkeeping import TrainingRun
 from learngame.training.losses import BCLoss
-from trainers.distill import distill, load_distill_config
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "configs" / "distill" / "tiny.yaml"

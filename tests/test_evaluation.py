@@ -359,7 +359,7 @@ def test_three_commands_print_identical_rates(tmp_path, capsys):
     import yaml
 
     from learngame.infra.config import to_dict
-    from trainers.distill import load_distill_config
+    from learngame.jobs.distill import load_distill_config
 
     tiny = ROOT / "configs" / "distill" / "tiny.yaml"
     dcfg = load_distill_config(tiny)

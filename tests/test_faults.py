@@ -1,6 +1,6 @@
 """The fault model: what learngame guarantees when things go wrong, each guarantee checked by injecting the fault.
 
-Datasets (``learngame generate``, :mod:`trainers.dataset_store`):
+Datasets (``learngame generate``, :mod:`learngame.data.store`):
 
 - **kill -9 at any moment**: every chunk that was complete before stays complete and intact; the chunk in
   flight is lost (a hidden ``.tmp_chunk_*`` folder); no stale lock remains; ``--resume`` gives a dataset
@@ -47,9 +47,10 @@ import pytest
 import torch
 
 import learngame
-import trainers.dataset_store as store
-import trainers.generate as gen
+import learngame.data.store as store
+import learngame.jobs.generate as gen
 from learngame.cli import main as cli_main
+from learngame.data import records
 from learngame.envs.game_env import PursuitEvasionEnv, StrategyPolicy
 from learngame.game.config import ScenarioConfig
 from learngame.game.info import evader_info, pursuer_info
@@ -97,8 +98,8 @@ def reference(tmp_path_factory) -> Path:
 CHILD = r"""
 import sys, time
 from pathlib import Path
-import trainers.dataset_store as ds
-import trainers.generate as g
+import learngame.data.store as ds
+import learngame.jobs.generate as g
 mode, out, flag = sys.argv[1], sys.argv[2], Path(sys.argv[3])
 cfg = g.load_generate_config(sys.argv[4], sys.argv[5:] + [f"out={out}"])
 real_write, real_rollout = ds._write_td, g.rollout_chunk
@@ -206,7 +207,7 @@ def test_concurrent_writers_one_wins_the_other_is_refused_naming_it(children, re
     assert winner.wait(timeout=120) == 0, winner.communicate()[1][-2000:]
     assert gen.completed_chunks(out) == [0, 1, 2] and not (out / ".writers" / "shard-0-of-1.lock").exists()
     assert _digest(out) == _digest(reference)
-    gen.load_dataset(out, require_complete=True, verify=True)
+    records.load_dataset(out, require_complete=True, verify=True)
     # a later --resume finds nothing to do (no chunk is written twice)
     before = {p: p.stat().st_mtime_ns for p in (out / "chunks").rglob("*.memmap")}
     gen.generate(gen.load_generate_config(CONFIG, CHEAP + [f"out={out}"]), resume=True)
@@ -236,7 +237,7 @@ def test_kill_9_at_any_moment_then_resume_gives_the_same_bytes(children, referen
         assert proc.returncode == -signal.SIGKILL
         # chunk 0 survived intact; chunk 1 was in flight; the data written so far loads
         assert gen.completed_chunks(out) == [0] and gen.chunk_problems(out, deep=True) == {}
-        assert gen.load_dataset(out, require_complete=False, verify=True).batch_size[0] > 0
+        assert records.load_dataset(out, require_complete=False, verify=True).batch_size[0] > 0
         if mode == "kill-mid-write":
             assert (out / "chunks" / ".tmp_chunk_000001").is_dir()
         # the dead writer's lock is no obstacle; --resume finishes it byte for byte
@@ -272,12 +273,12 @@ def test_damaged_chunk_is_refused_by_loads_and_repaired_by_resume(tmp_path, refe
     data = bytearray(victim.read_bytes())
     data[5] ^= 0x10
     victim.write_bytes(bytes(data))
-    gen.load_dataset(out)  # sizes still match: only a verifying load can tell
+    records.load_dataset(out)  # sizes still match: only a verifying load can tell
     with pytest.raises(ValueError, match=r"chunk_000001: damaged chunk .*action.memmap does not match its SHA-256"):
-        gen.load_dataset(out, verify=True)
+        records.load_dataset(out, verify=True)
     (out / "chunks" / "chunk_000002" / "episodes" / "t_end.memmap").write_bytes(b"\0" * 3)  # truncated
     with pytest.raises(ValueError, match=r"chunk_000002: damaged chunk .*t_end.memmap has 3 bytes"):
-        gen.load_dataset(out)
+        records.load_dataset(out)
     gen.generate(gen.load_generate_config(CONFIG, CHEAP + [f"out={out}"]), resume=True)
     assert json.loads((out / "summary.json").read_text())["repaired_chunks"] == [1, 2]
     assert _digest(out) == _digest(reference)
@@ -288,7 +289,7 @@ import contextlib, io, json, os, subprocess, sys
 mnt, cfg, out_cfg = sys.argv[1], sys.argv[2], sys.argv[3:]
 subprocess.run(["mount", "-t", "tmpfs", "-o", "size=600k", "tmpfs", mnt], check=True)
 from learngame.cli import main
-from trainers.generate import chunk_problems, completed_chunks, load_dataset
+from learngame.jobs.generate import chunk_problems, completed_chunks, load_dataset
 
 def cli(*args):
     err = io.StringIO()
@@ -329,7 +330,7 @@ def test_real_full_and_read_only_tmpfs(children, reference):
     for key, path in (("ro_generate", f"{mnt}/e"), ("ro_resume", f"{mnt}/d/.lock"), ("ro_simulate", f"{mnt}/s")):
         rc, msg = res[key]
         assert rc == 2 and len(msg.splitlines()) == 1 and f"{path}: Read-only file system" in msg, (key, msg)
-    assert res["ro_load"] == gen.load_dataset(reference).batch_size[0]
+    assert res["ro_load"] == records.load_dataset(reference).batch_size[0]
 
 
 # ------------------------------------------------------------------------------------------- checkpoints

@@ -22,6 +22,7 @@ from learngame.game.scenario import sample_params
 from learngame.game.sensitivity import rhc_risk
 from learngame.game.uncertainty import TrueRhoConfig, sample_true_rho
 from learngame.infra.config import ConfigError
+from learngame.jobs.finetune import finetune, load_finetune_config
 from learngame.policies.checkpoint import load_policy, read_header, save_policy
 from learngame.policies.features import policy_input_dim
 from learngame.policies.mlp import HeadingPolicy, PolicyConfig, PolicyStrategy
@@ -35,7 +36,6 @@ from learngame.training.losses import (
     distance_to_go,
     total_loss,
 )
-from trainers.finetune import finetune, load_finetune_config
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "configs" / "finetune" / "tiny.yaml"
@@ -247,7 +247,7 @@ def test_true_rho_distributions():
 def test_evaluation_suite_has_the_margin_matched_expert_at_every_Q():
     """--evaluate plays the expert with the trained player's clearance margin (the matched baseline) next to
     the plain expert, at every Q, and compares every checkpoint with both."""
-    from trainers.finetune import eval_suite, resolve
+    from learngame.jobs.finetune import eval_suite, resolve
 
     cfg = resolve(load_finetune_config(ROOT / "configs" / "finetune" / "pursuer.yaml"))
     suite = eval_suite(cfg, {"start": "checkpoints/pursuer_risk_dagger.pt", "tuned": "checkpoints/pursuer_risk_finetuned.pt"},
@@ -346,7 +346,7 @@ def test_cli_finetune_and_evaluate(tiny_runs, tmp_path, capsys):
 
 
 def test_cli_finetune_progress_flags_reach_the_evaluation(tiny_runs, monkeypatch):
-    import trainers.finetune as ft
+    import learngame.jobs.finetune as ft
     from learngame.cli import main
 
     ckpt, _ = tiny_runs

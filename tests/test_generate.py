@@ -8,16 +8,17 @@ from pathlib import Path
 import pytest
 import torch
 
-import trainers.generate as gen_mod
+import learngame.jobs.generate as gen_mod
 from learngame.cli import main as cli_main
+from learngame.data.records import load_dataset, load_episodes, read_manifest
 from learngame.game.events import Outcome
 from learngame.game.info import EVADER_KEYS, PURSUER_KEYS
 from learngame.game.scenario import sample_params
 from learngame.infra.config import ConfigError
+from learngame.jobs.generate import generate, load_generate_config
 from learngame.policies.features import evader_features, feature_dim, pursuer_features
 from learngame.simulate import simulate
 from learngame.strategies.base import Flee, PurePursuit
-from trainers.generate import generate, load_dataset, load_episodes, load_generate_config, read_manifest
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "generate.yaml"
 CHEAP = [

@@ -4,7 +4,7 @@
 and of every layer below its own; the entries of one layer are siblings that must not import each other; the
 jobs (the recipes) are imported by nothing but the CLI. Every ``import`` counts, function-level ones included
 (a deferred import is a dependency all the same), read from the AST, so the check needs no import of torch.
-Each module must have a layer and each ``learngame`` / ``trainers`` name it imports must exist in this tree
+Each module must have a layer and each ``learngame`` name it imports must exist in this tree
 (an import of a moved module would otherwise resolve, in a development venv, to another checkout).
 ``.ci/run`` runs this file with the rest of the suite; :func:`test_an_upward_import_fails` injects violations.
 """
@@ -17,12 +17,13 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("learngame", "trainers")
+PACKAGES = ("learngame",)
 """Top-level packages whose modules the contract covers."""
 
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("learngame.infra",),  # knows nothing of the game: YAML engine, files, runs, digests, threads, backends
     ("learngame.game",),  # the paper's math, information sets, scenarios, the game's schemas
+    ("learngame.data",),  # expert datasets: storage rules, reading, the seed of every independent stream
     ("learngame.strategies.base",),  # the Strategy interface and the belief-free baselines
     ("learngame.experts", "learngame.policies"),  # the RHC solvers; the learned policies (independent)
     ("learngame.rollout",),  # the one rollout engine
@@ -34,18 +35,16 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("learngame.evaluation",),  # the one evaluation path
     ("learngame.training",),  # losses, fit loop, differentiable rollouts, run bookkeeping
     ("learngame.limits",),  # work bounds of the commands
-    ("trainers.dataset_store",),  # a dataset's storage rules
-    ("trainers.generate",),  # job: expert datasets (its reading half is what distill reads)
-    ("trainers.distill", "trainers.finetune"),  # jobs
+    ("learngame.jobs", "learngame.jobs.generate", "learngame.jobs.distill", "learngame.jobs.finetune"),  # the recipes
     ("learngame.commands",),  # one module per CLI subcommand
-    ("learngame.cli", "learngame", "trainers"),  # the CLI and the lazy facade
+    ("learngame.cli", "learngame"),  # the CLI and the lazy facade
     ("learngame.__main__",),  # python -m learngame
 )
 """Layers, lowest first; each entry a module or package prefix (the longest matching prefix places a module;
 a top-level package's name places only its ``__init__``)."""
 
-JOBS = ("trainers.generate", "trainers.distill", "trainers.finetune")
-"""The recipes: imported only by :data:`CLI` (and, for now, distill reading generate's datasets)."""
+JOBS = ("learngame.jobs",)
+"""The recipes: imported only by :data:`CLI`."""
 CLI = ("learngame.commands", "learngame.cli", "learngame.__main__")
 
 ALLOWED: dict[tuple[str, str], str] = {
@@ -53,8 +52,6 @@ ALLOWED: dict[tuple[str, str], str] = {
         "the numba compile step plays one tiny game; it moves with the experts' restructuring (issue 18)",
     ("learngame.experts.warmup", "learngame.strategies.registry"):
         "the numba compile step builds the experts by name; it moves with the experts' restructuring",
-    ("trainers.distill", "trainers.generate"):
-        "distill reads generate's datasets and chunk seeds until those move to a data layer",
 }
 """(importer, imported) pairs exempt from the order, each with its reason; an unused entry fails the test."""
 
@@ -177,7 +174,8 @@ def test_imports_only_go_down():
     ("learngame.game.dynamics", "    from learngame.evaluation import stats\n", "upward"),  # deferred import
     ("learngame.infra.config", "import learngame.game.events\n", "upward"),
     ("learngame.experts.problems", "from learngame.policies import features\n", "independent"),
-    ("learngame.evaluation.stats", "from trainers.distill import distill\n", "CLI only"),
+    ("learngame.evaluation.stats", "from learngame.jobs.distill import distill\n", "CLI only"),
+    ("learngame.jobs.distill", "from learngame.jobs.generate import chunk_seed\n", "independent"),  # job -> job
     ("learngame.rollout", "from learngame.progress import say\n", "no such module"),
     ("learngame.cli", "    from learngame import runs\n", "no such module"),  # runs moved to learngame.infra
 ])

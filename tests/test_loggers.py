@@ -15,8 +15,8 @@ def _run(tmp_path, name="run"):
 
 
 def test_csv_logger_is_the_default_and_writes_scalars(tmp_path):
-    from trainers.distill import DistillConfig
-    from trainers.finetune import FinetuneConfig
+    from learngame.jobs.distill import DistillConfig
+    from learngame.jobs.finetune import FinetuneConfig
 
     assert DistillConfig().logger == "csv" and FinetuneConfig().logger == "csv"
     run = _run(tmp_path)
@@ -41,7 +41,7 @@ def test_tensorboard_logger_and_legacy_switch(tmp_path):
 
 
 def test_logger_choice_is_validated(tmp_path):
-    from trainers.distill import DistillConfig
+    from learngame.jobs.distill import DistillConfig
 
     assert make_logger("none", "exp", _run(tmp_path)) is None
     assert "mlflow" in LOGGERS

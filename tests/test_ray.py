@@ -21,10 +21,11 @@ from pathlib import Path
 import pytest
 import torch
 
-import trainers.generate as gen_mod
+import learngame.jobs.generate as gen_mod
 from learngame.cli import main as cli_main
+from learngame.data.records import load_dataset, load_episodes
 from learngame.infra.scale import Backend, ChunkFailedError, run_chunks
-from trainers.generate import generate, load_dataset, load_episodes, load_generate_config
+from learngame.jobs.generate import generate, load_generate_config
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "generate.yaml"
@@ -152,9 +153,9 @@ def test_run_chunks_keeps_order_and_names_a_failing_chunk(ray_backend):
 
 
 def test_distill_relabelling_on_ray_equals_local(ray_backend):
+    from learngame.jobs.distill import collect, load_distill_config
     from learngame.policies.features import policy_input_dim
     from learngame.policies.mlp import HeadingPolicy, PolicyStrategy
-    from trainers.distill import collect, load_distill_config
 
     cfg = load_distill_config(ROOT / "configs" / "distill" / "tiny.yaml", ["rollout_batch=4", "progress=false"])
     torch.manual_seed(3)

@@ -22,10 +22,11 @@ from pathlib import Path
 import pytest
 import torch
 
+import learngame.data.store as store
 import learngame.infra.fsutil as fs
-import trainers.dataset_store as store
-import trainers.generate as gen
+import learngame.jobs.generate as gen
 from learngame.cli import main
+from learngame.data import records
 from learngame.infra import runs
 from learngame.infra.config import ConfigError
 
@@ -165,7 +166,7 @@ def test_generate_overwrite_replaces_a_dataset_but_not_one_being_written(dataset
     assert gen.completed_chunks(ds) == [0, 1, 2]
     assert main([*args, "--overwrite"]) == 0
     capsys.readouterr()
-    assert gen.completed_chunks(ds) == [0] and gen.load_dataset(ds).batch_size[0] > 0
+    assert gen.completed_chunks(ds) == [0] and records.load_dataset(ds).batch_size[0] > 0
 
 
 # ---------------------------------------------------------------------------------------- datasets
@@ -211,8 +212,8 @@ def test_unfinished_shard_dataset_is_refused(tmp_path, capsys):
     capsys.readouterr()
     assert json.loads((out / "summary.json").read_text())["complete"] is False
     with pytest.raises(ValueError, match="dataset is incomplete: chunk 000001 is missing"):
-        gen.load_dataset(out)
-    assert gen.load_dataset(out, require_complete=False).batch_size[0] > 0
+        records.load_dataset(out)
+    assert records.load_dataset(out, require_complete=False).batch_size[0] > 0
     # a summary saying complete: false is refused even where no chunk folder is missing
     summary = json.loads((out / "summary.json").read_text())
     man = json.loads((out / "manifest.json").read_text())
@@ -222,7 +223,7 @@ def test_unfinished_shard_dataset_is_refused(tmp_path, capsys):
     shutil_chunks = sorted((out / "chunks").iterdir())
     (out / "chunks" / shutil_chunks[1].name).rename(out / "chunks" / "chunk_000001")
     with pytest.raises(ValueError, match="summary.json says complete: false"):
-        gen.load_dataset(out)
+        records.load_dataset(out)
 
 
 def test_unlisted_truncated_file_is_refused_and_not_extended(dataset, tmp_path, capsys):
@@ -263,7 +264,7 @@ def test_nan_labels_stop_training_with_one_line_and_no_checkpoint(dataset, tmp_p
 
 
 def test_nan_gradient_stops_finetuning_and_marks_the_run(tmp_path, capsys, monkeypatch):
-    import trainers.finetune as ft
+    import learngame.jobs.finetune as ft
 
     calls = {"n": 0}
     real = ft.total_loss
@@ -472,7 +473,7 @@ def test_ctrl_c_in_generate_and_distill_then_resume(dataset, tmp_path, capsys, m
 
 
 def test_ctrl_c_in_finetune_marks_the_run(tmp_path, capsys, monkeypatch):
-    import trainers.finetune as ft
+    import learngame.jobs.finetune as ft
 
     _interrupt_at(monkeypatch, ft, "rollout_window", 3)
     out = tmp_path / "f"

@@ -22,14 +22,14 @@ import pytest
 import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCES = ("pyproject.toml", "README.md", "learngame", "trainers", "configs", "checkpoints")
+SOURCES = ("pyproject.toml", "README.md", "learngame", "configs", "checkpoints")
 
 
 def test_pyproject_lists_every_package():
     """The explicit package list (needed for the data packages' mapping) names every package folder."""
     listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
-    found = {".".join(p.parent.relative_to(ROOT).parts) for top in ("learngame", "trainers")
-             for p in (ROOT / top).rglob("__init__.py") if "__pycache__" not in p.parts}
+    found = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "learngame").rglob("__init__.py")
+             if "__pycache__" not in p.parts}
     assert found <= listed, f"add to [tool.setuptools] packages: {sorted(found - listed)}"
 
 

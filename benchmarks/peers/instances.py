@@ -113,7 +113,7 @@ def _scenarios(game: str, M: int, N: int, seed: int) -> dict[str, np.ndarray]:
 
     from learngame.game.scenario import sample_params
     from learngame.infra.config import from_dict
-    from trainers.generate import load_generate_config
+    from learngame.jobs.generate import load_generate_config
 
     cfg = load_generate_config(REPO / "configs" / "generate.yaml")
     dist, scen = cfg.game.distribution, cfg.game.scenario

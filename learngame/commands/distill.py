@@ -1,4 +1,4 @@
-"""``learngame distill --config FILE [--set key=value ...] [--out DIR [--resume]]``: BC + DAgger (trainers/distill.py).
+"""``learngame distill --config FILE [--set key=value ...] [--out DIR [--resume]]``: BC + DAgger (learngame/jobs/distill.py).
 
 With ``--evaluate NAME=CKPT ...`` it trains nothing: the evaluation harness plays the checkpoints and the
 config's expert against its opponent on held-out scenarios (``--episodes``, ``--seed``), and it prints the
@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     from learngame.evaluation.report import rate_lines
     from learngame.infra.runs import claim_from_args
     from learngame.infra.scale import backend_from_args
-    from trainers.distill import distill, evaluate_checkpoints, load_distill_config
+    from learngame.jobs.distill import distill, evaluate_checkpoints, load_distill_config
 
     cfg = load_distill_config(args.config, args.overrides)
     backend = backend_from_args(args)

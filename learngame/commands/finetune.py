@@ -1,4 +1,4 @@
-"""``learngame finetune --config FILE [--set key=value ...] [--out DIR]``: RCS fine-tuning (trainers/finetune.py).
+"""``learngame finetune --config FILE [--set key=value ...] [--out DIR]``: RCS fine-tuning (learngame/jobs/finetune.py).
 
 With ``--evaluate NAME=CKPT ...`` it trains nothing: the evaluation harness plays the checkpoints, the
 config's expert and the expert with the trained player's clearance margin on the same held-out scenarios
@@ -31,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from learngame.commands.distill import named_paths
-    from trainers.finetune import evaluate_checkpoints, evaluation_markdown, finetune, load_finetune_config
+    from learngame.jobs.finetune import evaluate_checkpoints, evaluation_markdown, finetune, load_finetune_config
 
     cfg = load_finetune_config(args.config, args.overrides)
     progress = args.progress if args.progress is not None else (cfg.progress and sys.stderr.isatty())

@@ -1,4 +1,4 @@
-"""``learngame generate``: expert-vs-expert datasets for distillation (see :mod:`trainers.generate`).
+"""``learngame generate``: expert-vs-expert datasets for distillation (see :mod:`learngame.jobs.generate`).
 
 Writes chunked tensordict memmaps to ``--out`` (or the config's ``out``); a killed run loses at most the
 chunk in flight and ``--resume`` finishes it. Prints the summary as one JSON line on stdout.
@@ -30,7 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from learngame.infra.scale import backend_from_args
-    from trainers.generate import generate, load_generate_config
+    from learngame.jobs.generate import generate, load_generate_config
 
     overrides = list(args.overrides)
     if args.out is not None:
@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     check_device(cfg.resolved_device, "device" if cfg.device is not None else "game.device")
     check_generate(cfg)
     if args.overwrite:
-        from trainers.generate import refuse_if_being_written
+        from learngame.jobs.generate import refuse_if_being_written
 
         refuse_if_being_written(cfg.out)  # a live writer's dataset is never deleted under it
     claim_from_args(args, "generate", resumable=True, dataset=True, out=cfg.out)

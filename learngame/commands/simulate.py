@@ -86,16 +86,16 @@ def aggregate(rows: list[dict[str, Any]], independent: bool) -> dict[str, Any]:
     import numpy as np
 
     from learngame.evaluation.stats import rate
-    from learngame.game.events import EVENTS, Outcome, outcome_counts
+    from learngame.game.events import Outcome, outcome_counts
 
     n = len(rows)
     codes = np.array([Outcome.code_of(r["outcome"]) for r in rows])
     counts = outcome_counts(codes)
     if independent:
         rates = {}
-        for code, name in enumerate(EVENTS, start=1):
-            r = rate(codes == code)
-            rates[name] = {"k": r["k"], "rate": r["rate"], "ci95": [r["lo"], r["hi"]]}
+        for o in Outcome.events():
+            r = rate(codes == int(o))
+            rates[o.name] = {"k": r["k"], "rate": r["rate"], "ci95": [r["lo"], r["hi"]]}
         interval = INTERVAL
     else:
         rates = {name: {"k": k, "rate": k / n, "ci95": None} for name, k in counts.items()}

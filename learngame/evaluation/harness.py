@@ -32,6 +32,7 @@ from learngame.evaluation.suite import (
     resolve_entries,
 )
 from learngame.game.events import Outcome
+from learngame.game.info import PLAYERS
 from learngame.game.referee import STATE_KEYS
 
 
@@ -232,7 +233,7 @@ def evaluate(
         raise ValueError("evaluate: claims_doc needs an out folder")
     scen = build_scenarios(cfg)
     entries = resolve_entries(cfg, instances)
-    for player in ("pursuer", "evader"):  # fail on a bad spec before anything is played
+    for player in PLAYERS:  # fail on a bad spec before anything is played
         for e in entries[player].values():
             e.make(cfg)
     pairings = build_pairings(cfg, entries)
@@ -337,7 +338,7 @@ def analyse(
             row["capture_time_median_informed"] = metrics[i_i]["capture_time_median"]
             row["capture_time_median_base"] = metrics[i_b]["capture_time_median"]
             res.information.append(row)
-    for player in ("pursuer", "evader"):
+    for player in PLAYERS:
         for name, lat in played.latency_batched[player].items():
             first = entries[player][name.split(" + ")[0]]
             spec = first.config.base_strategy if first.informed else first.config.strategy

@@ -173,8 +173,9 @@ def imitation_metrics(learned, ref: Reference, episodes: TensorDict) -> dict[str
         metrics[f"expert_{name}"] = count
     for name, count in M.outcome_counts(out_l).items():
         metrics[f"learned_{name}"] = count
-    for code, name in enumerate(EVENTS, start=1):
-        d = st.paired_difference(M.grid(out_l == code, S, K), M.grid(out_e == code, S, K))
+    for o in Outcome.events():
+        name = o.name
+        d = st.paired_difference(M.grid(out_l == int(o), S, K), M.grid(out_e == int(o), S, K))
         metrics.update({f"{name}_diff": d["diff"], f"{name}_diff_lo": d["lo"], f"{name}_diff_hi": d["hi"],
                         f"{name}_p": d["p"], f"{name}_note": d["note"]})
     metrics.update(acceptance(metrics))

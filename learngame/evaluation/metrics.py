@@ -26,7 +26,7 @@ def grid(x: Tensor, S: int, K: int) -> np.ndarray:
 
 def outcome_rates(outcome: Tensor, S: int, K: int) -> dict[str, dict[str, float]]:
     """Per outcome: ``{"k", "n", "rate", "lo", "hi", "deff", "n_eff"}`` (:func:`learngame.evaluation.stats.rate`)."""
-    return {name: st.rate(grid(outcome == code, S, K)) for code, name in enumerate(EVENTS, start=1)}
+    return {o.name: st.rate(grid(outcome == int(o), S, K)) for o in Outcome.events()}
 
 
 def pairing_metrics(ep, S: int, K: int) -> dict[str, float]:

@@ -15,6 +15,7 @@ from typing import Any
 from learngame.evaluation import figures as F
 from learngame.evaluation import shield_report as SR
 from learngame.evaluation.metrics import OUTCOME_NAMES
+from learngame.game.info import PLAYERS
 
 SHORT = {"capture": "capture", "pursuer_collision": "P collision", "evader_collision": "E collision", "timeout": "timeout"}
 
@@ -146,7 +147,7 @@ def _table(header: list[str], rows: list[list[str]], align: str | None = None) -
 
 def _entry_rows(result) -> list[list[str]]:
     rows = []
-    for player in ("pursuer", "evader"):
+    for player in PLAYERS:
         for label, e in result.entries[player].items():
             c = e.config
             extra = []

@@ -17,15 +17,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from tensordict import TensorDict
 from torch import Tensor
 
+from learngame.data.seeds import chunk_seed
 from learngame.evaluation import shield_report as SR
 from learngame.evaluation.config import EntryConfig, EvalSuiteConfig, resolve_checkpoint
 from learngame.game.config import CARTESIAN, POLAR
 from learngame.game.dynamics import nominal_obstacle
+from learngame.game.info import PLAYERS
 from learngame.game.scenario import dtype_of, sample_params, scenario_params
 from learngame.game.sensitivity import pursuer_rcs, risk_rate
 from learngame.infra.config import ConfigError
@@ -36,11 +37,6 @@ EXPENSIVE = ("rhc", "deceptive")
 COST = {("pursuer", "rhc"): 1.0, ("evader", "rhc"): 0.5, ("evader", "deceptive"): 2.0}
 """Relative cost per decision of the experts over whole games at batch 100-400 on one core (P ~100/s, E_o
 ~200/s, E_d ~50/s, and E_d does not speed up beyond B = 64); learned policies 0.02, baselines 0.001."""
-
-
-def _seed(seed: int, tag: int) -> int:
-    """Independent 63-bit seed of stream ``tag`` (NumPy ``SeedSequence`` of ``(seed, tag)``)."""
-    return int(np.random.SeedSequence([int(seed) % 2**63, int(tag)]).generate_state(1, np.uint64)[0] >> 1)
 
 
 # ======================================================================================================
@@ -97,11 +93,11 @@ def build_scenarios(cfg: EvalSuiteConfig) -> Scenarios:
         masks.append(_model_mask(s.uncertainty)[0])
         names.append(name)
     if sc.sampled:
-        gen = torch.Generator().manual_seed(_seed(cfg.seed, 1))
+        gen = torch.Generator().manual_seed(chunk_seed(cfg.seed, 1))
         p = sample_params(sc.distribution, sc.scenario, sc.sampled, gen, "cpu", dtype)
         # the uncertainty model and Q are drawn here (as sample_params draws them), so the model is known
         # even where Q = 0 (the risk exposure and the Q overrides need it)
-        gen_m = torch.Generator().manual_seed(_seed(cfg.seed, 2))
+        gen_m = torch.Generator().manual_seed(chunk_seed(cfg.seed, 2))
         models = [_model_mask(m) for m in sc.distribution.uncertainty_models]
         idx = torch.randint(len(models), (sc.sampled,), generator=gen_m)
         lo, hi = sc.distribution.Q
@@ -134,7 +130,7 @@ def _draw_rho(cfg: EvalSuiteConfig, base: TensorDict, S: int, K: int) -> Tensor:
     (scenario, draw); with ``keep_scenario_rho`` draw 0 is the scenario's own rho."""
     from learngame.game.uncertainty import sample_true_rho
 
-    gen = torch.Generator().manual_seed(_seed(cfg.seed, 3))
+    gen = torch.Generator().manual_seed(chunk_seed(cfg.seed, 3))
     rows = base[torch.arange(S).repeat_interleave(K)]
     rho = sample_true_rho(rows, cfg.monte_carlo, gen).reshape(S, K, 2)
     if cfg.monte_carlo.keep_scenario_rho:
@@ -360,7 +356,7 @@ def play_group(
         player: RowSplit(player, [(instance_name([lb for lb, en in entries[player].items() if en.instance_key == key]),
                                    entries[player][labels[player][key][0]].make(cfg), torch.cat(rows))
                                   for key, rows in members[player].items()])
-        for player in ("pursuer", "evader")
+        for player in PLAYERS
     }
     meter = RiskMeter(params, mask, cfg.scenarios.scenario.relevance)
     nominal = SR.monitor(view)  # the pursuer's clearance to HIS nominal obstacle (the shield's collision causes)
@@ -572,7 +568,7 @@ def play_suite(
     lat_1: dict[str, dict[str, Latency]] = {"pursuer": {}, "evader": {}}
     add_1: dict[str, dict[str, Latency]] = {"pursuer": {}, "evader": {}}
     if cfg.latency.decisions > 0:
-        for player in ("pursuer", "evader"):
+        for player in PLAYERS:
             for name in lat_b[player]:
                 entry = entries[player][name.split(" + ")[0]]
                 strat = entry.make(cfg)

@@ -31,6 +31,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from learngame.game.info import PLAYERS
 from learngame.infra.digest import file_sha256
 from learngame.policies.checkpoint import CheckpointError, load_policy
 from learngame.policies.fast import FusedPolicy, PackedStrategy
@@ -191,7 +192,7 @@ def _check_meta(path: Path, meta: Any, fmt: str) -> dict[str, Any]:
             f"{path}: input layout version {inp.get('layout_version')!r}; this learngame packs version {LAYOUT_VERSION}"
         )
     player = meta.get("player")
-    if player not in ("pursuer", "evader"):
+    if player not in PLAYERS:
         raise ExportError(f"{path}: metadata names an unknown player {player!r}")
     memory = bool(meta.get("header", {}).get("architecture", {}).get("memory", False))
     if list(inp.get("columns") or []) != list(info_columns(player, memory)):

@@ -32,6 +32,7 @@ from tensordict import TensorDict
 from torch import Tensor, nn
 
 from learngame.game import scalar as gs
+from learngame.game.info import PLAYERS
 from learngame.policies.features import COLUMNS, _unit, from_frame, memory_features
 from learngame.policies.mlp import HeadingPolicy, MemoryRows
 from learngame.policies.packing import DTYPE, info_dim, pack_info, unpack_info
@@ -300,7 +301,7 @@ class FastPolicy(PackedStrategy):
 
     def __init__(self, net: HeadingPolicy, player: str, header: dict | None = None,
                  small_batch: int = SMALL_BATCH) -> None:
-        if player not in ("pursuer", "evader"):
+        if player not in PLAYERS:
             raise ValueError(f"player must be 'pursuer' or 'evader', got {player!r}")
         self.module = FusedPolicy(net.eval(), player)
         self.net = net

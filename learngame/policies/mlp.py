@@ -15,6 +15,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import Tensor, nn
 
+from learngame.game.info import PLAYERS
 from learngame.infra.config import ConfigError
 from learngame.policies.features import (
     FEATURE_KINDS,
@@ -191,7 +192,7 @@ class PolicyStrategy(MemoryRows, Strategy):
     def __init__(
         self, net: HeadingPolicy, player: str, header: dict | None = None, differentiable: bool = False
     ) -> None:
-        if player not in ("pursuer", "evader"):
+        if player not in PLAYERS:
             raise ValueError(f"player must be 'pursuer' or 'evader', got {player!r}")
         net.check_player(player)
         self.net = net

@@ -37,6 +37,7 @@ from tensordict import TensorDict
 from torch import Tensor
 
 from learngame.game.dynamics import constraint_g, nominal_obstacle, rollout_positions, true_obstacle
+from learngame.game.info import PLAYERS
 from learngame.game.sensitivity import rhc_risk
 
 TOL = 1e-9
@@ -83,7 +84,7 @@ def lookahead_model(player: str, info: TensorDict, steps: int) -> Lookahead:
     The pursuer's obstacle is :func:`~learngame.game.dynamics.nominal_obstacle` (``x_w0``, ``rho_bar``): his
     information set has no ``rho``. The evader's is :func:`~learngame.game.dynamics.true_obstacle` (``rho``).
     """
-    if player not in ("pursuer", "evader"):
+    if player not in PLAYERS:
         raise ValueError(f"player must be 'pursuer' or 'evader', got {player!r}")
     x = info["x_p"] if player == "pursuer" else info["x_e"]
     speed = info["u_c"] if player == "pursuer" else info["v_c"]

@@ -30,7 +30,7 @@ from tensordict import TensorDict
 from torch import Tensor
 
 from learngame.game.config import ScenarioConfig
-from learngame.game.info import PURSUER_KEYS
+from learngame.game.info import PLAYERS, PURSUER_KEYS
 from learngame.game.referee import SPEED_RTOL, ActionError, check_strategy_action, strategy_label
 from learngame.game.sensitivity import RELEVANCE_FUNCTIONS
 from learngame.infra.config import ConfigError
@@ -256,7 +256,7 @@ class ShieldedStrategy(Strategy):
 
     def __init__(self, player: str, inner: Strategy, settings: ShieldSettings, relevance: str = "logistic",
                  expert: Strategy | None = None) -> None:
-        if player not in ("pursuer", "evader"):
+        if player not in PLAYERS:
             raise ValueError(f"player must be 'pursuer' or 'evader', got {player!r}")
         if settings.risk_budget is not None and player != "pursuer":
             raise ValueError("a risk budget is the pursuer's (his RCS risk)")

@@ -1,4 +1,4 @@
-"""The training library behind ``trainers/distill.py`` and ``trainers/finetune.py`` (each a recipe on top of it).
+"""The training library behind ``learngame/jobs/distill.py`` and ``learngame/jobs/finetune.py`` (each a recipe on top of it).
 
 - :mod:`~learngame.training.losses`: loss objects (torchrl ``LossModule``): :class:`BCLoss` for distillation,
   :class:`PursuerLoss` / :class:`EvaderLoss` for fine-tuning on differentiable rollouts.

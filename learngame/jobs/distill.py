@@ -142,7 +142,7 @@ class DistillConfig:
     distribution: DistributionConfig = field(default_factory=DistributionConfig)
     """Training (and held-out evaluation) scenario distribution."""
     dataset: str | None = None
-    """BC round's data instead of in-process rollouts: a ``learngame generate`` folder (trainers/generate.py)
+    """BC round's data instead of in-process rollouts: a ``learngame generate`` folder (learngame/jobs/generate.py)
     or a previous run's ``dataset.pt`` (all its rounds become round 0); its player and expert must match.
     ``None``: collect ``bc_episodes``."""
     bc_episodes: int = 256
@@ -367,10 +367,10 @@ def relabel_batch(
     """Batch ``j`` of ``n`` relabelled episodes (``batch = (j, n)``), fixed by ``(round_seed, j)`` alone.
 
     Its scenarios, the mixture's coin flips and torch's global RNG (inside ``fork_rng``) are seeded from
-    :func:`trainers.generate.chunk_seed` of ``(round_seed, j)``, with fresh expert instances, so any process
+    :func:`learngame.data.seeds.chunk_seed` of ``(round_seed, j)``, with fresh expert instances, so any process
     (this one or a Ray worker) returns the same samples. The one function every backend calls per batch.
     """
-    from trainers.generate import chunk_seed
+    from learngame.data.seeds import chunk_seed
 
     j, n = batch
     seed = chunk_seed(round_seed, j)
@@ -483,8 +483,8 @@ def dataset_samples(cfg: DistillConfig, allow_partial: bool = False) -> tuple[Te
     """The BC round's samples from a generated expert dataset (a ``learngame generate`` folder) or from a
     previous run's ``dataset.pt``: ``(samples, n_episodes, outcome counts)``. A generated dataset with chunks
     missing (or marked incomplete) is refused unless ``allow_partial``."""
+    from learngame.data.records import load_dataset, load_episodes, read_manifest
     from learngame.evaluation.metrics import outcome_counts
-    from trainers.generate import load_dataset, load_episodes, read_manifest
 
     path = Path(cfg.dataset)  # type: ignore[arg-type]
     if path.is_file():

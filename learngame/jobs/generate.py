@@ -33,7 +33,8 @@ writer of the same chunks with one line naming the holder. ``resume=True`` verif
 (hashes), redoes damaged or unfinished ones and finishes the rest. Chunk ``i`` draws its scenarios and seeds
 torch's global RNG (inside ``torch.random.fork_rng``) from ``(seed, i)`` alone and builds fresh strategies,
 so a resumed run produces exactly the dataset an uninterrupted run with the same seed would. The storage
-rules live in :mod:`trainers.dataset_store`.
+rules live in :mod:`learngame.data.store`, the reading half (what distillation reads) in
+:mod:`learngame.data.records`, the chunk seeds in :mod:`learngame.data.seeds`.
 """
 
 from __future__ import annotations
@@ -47,21 +48,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from tensordict import TensorDict
 
-from learngame.game.config import GameConfig
-from learngame.game.events import Outcome, observed_counts
-from learngame.game.info import EVADER_KEYS, PLAYERS, PURSUER_KEYS
-from learngame.game.scenario import dtype_of, sample_params, scenario_params
-from learngame.infra.config import ConfigError, apply_overrides, deep_merge, from_dict, load_yaml, to_dict
-from learngame.infra.fsutil import with_path, write_text_atomic
-from learngame.policies.features import FEATURE_NAMES, evader_features, pursuer_features
-from learngame.rollout import Record, rollout
-from learngame.simulate import max_steps
-from learngame.strategies.registry import make_strategy
-from trainers.dataset_store import (  # noqa: F401  (CHUNK_PREFIX, DatasetLockedError: re-exported)
+from learngame.data.records import FORMAT, FORMAT_VERSION, chunk_problems, completed_chunks
+from learngame.data.seeds import chunk_seed
+from learngame.data.store import (  # noqa: F401  (CHUNK_PREFIX, DatasetLockedError: re-exported)
     CHUNK_PREFIX,
     TMP_PREFIX,
     DatasetLockedError,
@@ -74,11 +66,17 @@ from trainers.dataset_store import (  # noqa: F401  (CHUNK_PREFIX, DatasetLocked
     remove_stub,
     write_chunk,
 )
+from learngame.game.config import GameConfig
+from learngame.game.events import Outcome, observed_counts
+from learngame.game.info import EVADER_KEYS, PLAYERS, PURSUER_KEYS
+from learngame.game.scenario import dtype_of, sample_params, scenario_params
+from learngame.infra.config import ConfigError, apply_overrides, deep_merge, from_dict, load_yaml, to_dict
+from learngame.infra.fsutil import with_path, write_text_atomic
+from learngame.policies.features import FEATURE_NAMES, evader_features, pursuer_features
+from learngame.rollout import Record, rollout
+from learngame.simulate import max_steps
+from learngame.strategies.registry import make_strategy
 
-FORMAT = "learngame-expert-dataset"
-FORMAT_VERSION = 2
-READABLE_VERSIONS = (1, 2)
-"""Format 1: chunks without file sizes/hashes (read, not resumed); format 2: verified durable chunks."""
 RESERVED = ("obs", "info", "heading", "action")
 
 
@@ -151,11 +149,6 @@ def load_generate_config(path: str | Path | None = None, overrides: list[str] | 
     return cfg
 
 
-def chunk_seed(seed: int, chunk: int) -> int:
-    """Independent 63-bit seed of chunk ``chunk`` (NumPy ``SeedSequence`` of ``(seed, chunk)``)."""
-    return int(np.random.SeedSequence([int(seed) % 2**63, int(chunk)]).generate_state(1, np.uint64)[0] >> 1)
-
-
 def _config_key(cfg: GenerateConfig) -> dict[str, Any]:
     d = to_dict(cfg)
     d.pop("out", None)
@@ -180,34 +173,6 @@ def _write_json_atomic(path: Path, obj: Any) -> None:
 
 def _chunk_dir(root: Path, i: int) -> Path:
     return chunk_dir(root, i)
-
-
-def _version(root: Path) -> int:
-    try:
-        v = json.loads((root / "manifest.json").read_text()).get("format_version", 1)
-    except (OSError, ValueError, AttributeError):
-        return FORMAT_VERSION
-    return v if isinstance(v, int) else FORMAT_VERSION
-
-
-def chunk_problems(root: str | Path, deep: bool = False) -> dict[int, str]:
-    """``{chunk: why}`` for chunk folders under ``root`` that are not complete and intact (see
-    :func:`trainers.dataset_store.chunk_problem`; ``deep`` also checks every file's SHA-256)."""
-    root = Path(root)
-    version = _version(root)
-    out = {}
-    for i in chunk_indices(root):
-        why = chunk_problem(chunk_dir(root, i), version, deep)
-        if why is not None:
-            out[i] = why
-    return out
-
-
-def completed_chunks(root: str | Path) -> list[int]:
-    """Indices of the chunks of the dataset at ``root`` that were written completely (sizes verified)."""
-    root = Path(root)
-    version = _version(root)
-    return [i for i in chunk_indices(root) if chunk_problem(chunk_dir(root, i), version) is None]
 
 
 def _manifest(cfg: GenerateConfig, T: int) -> dict[str, Any]:
@@ -494,78 +459,3 @@ def _write_summary(root: Path, cfg: GenerateConfig, repaired: list[int] | None =
     _write_json_atomic(root / "summary.json", summary)
 
 
-def _check_dataset(root: Path) -> dict[str, Any]:
-    man = root / "manifest.json"
-    if not man.is_file():
-        raise FileNotFoundError(f"{root}: not a generated dataset (no manifest.json)")
-    try:
-        manifest = json.loads(man.read_text())
-    except ValueError:
-        raise ValueError(f"{man}: corrupt manifest (not JSON)") from None
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT or \
-            manifest.get("format_version") not in READABLE_VERSIONS:
-        got = manifest.get("format") if isinstance(manifest, dict) else None
-        ver = manifest.get("format_version") if isinstance(manifest, dict) else None
-        raise ValueError(f"{root}: unsupported dataset format {got!r} v{ver}")
-    return manifest
-
-
-def _summary_incomplete(root: Path) -> str | None:
-    """Why ``summary.json`` says the dataset is unfinished (``None``: it says complete, or there is none)."""
-    try:
-        summary = json.loads((root / "summary.json").read_text())
-    except FileNotFoundError:
-        return None
-    except (OSError, ValueError):
-        return "its summary.json is unreadable"
-    if isinstance(summary, dict) and summary.get("complete") is False:
-        return f"its summary.json says complete: false ({summary.get('chunks_done')}/{summary.get('n_chunks')} chunks)"
-    return None
-
-
-def _load(root: str | Path, part: str, require_complete: bool, device: str | torch.device | None,
-          verify: bool = False) -> TensorDict:
-    root = Path(root)
-    manifest = _check_dataset(root)
-    bad = chunk_problems(root, deep=verify)
-    if bad:  # a chunk folder under its final name is complete by construction: anything else is damage
-        i, why = next(iter(sorted(bad.items())))
-        raise ValueError(f"{_chunk_dir(root, i)}: damaged chunk ({why}); rerun generate with --resume to repair it")
-    chunks = completed_chunks(root)
-    if not chunks:
-        raise ValueError(f"{root}: dataset holds no completed chunk yet")
-    if require_complete:
-        n = int(manifest["n_chunks"])
-        missing = [i for i in range(n) if i not in set(chunks)]
-        why = (f"chunk {missing[0]:06d} is missing ({len(chunks)}/{n} chunks)" if missing
-               else _summary_incomplete(root))
-        if why is not None:
-            raise ValueError(f"{root}: dataset is incomplete: {why}; finish it with generate --resume, or pass "
-                             "--allow-partial to use what is there")
-    tds = [read_td(_chunk_dir(root, i) / part) for i in chunks]  # read-only reads: a load never writes
-    out = torch.cat(tds, dim=0) if len(tds) > 1 else tds[0]
-    return out.to(device) if device is not None else out
-
-
-def load_dataset(path: str | Path, require_complete: bool = True, device: str | torch.device | None = None,
-                 verify: bool = False) -> TensorDict:
-    """All decision records of a generated dataset as one in-memory TensorDict ``[N_steps]`` (chunk order).
-
-    A dataset with chunks missing (a deleted chunk folder, an unfinished ``--shard``, ``summary.json`` saying
-    ``complete: false``) raises ``ValueError`` unless ``require_complete=False`` (the CLI's
-    ``--allow-partial``). A damaged chunk (a file missing, unlisted or of the wrong size; with ``verify``, any
-    file not matching its SHA-256) raises ``ValueError`` naming it instead of loading partial data. Reading
-    never writes to the dataset (:func:`trainers.dataset_store.read_td`).
-    """
-    return _load(path, "steps", require_complete, device, verify)
-
-
-def load_episodes(path: str | Path, require_complete: bool = True, device: str | torch.device | None = None,
-                  verify: bool = False) -> TensorDict:
-    """Per-episode records ``[episodes]``: ``episode, params, final`` (state), ``outcome, t_end, steps``."""
-    return _load(path, "episodes", require_complete, device, verify)
-
-
-def read_manifest(path: str | Path) -> dict[str, Any]:
-    """The dataset's ``manifest.json`` (config, feature names, info keys, provenance)."""
-    return _check_dataset(Path(path))

@@ -1,1 +1,0 @@
-"""Training entry points: expert data generation (:mod:`trainers.generate`) and distillation (``trainers.distill``)."""
