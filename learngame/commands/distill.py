@@ -4,7 +4,8 @@ With ``--evaluate NAME=CKPT ...`` it trains nothing: the evaluation harness play
 config's expert against its opponent on held-out scenarios (``--episodes``, ``--seed``), and it prints the
 outcome rates (the same lines as ``learngame evaluate``) and the imitation metrics (a markdown table, or JSON).
 
-Progress bars go to stderr by default on a terminal (``--no-progress`` turns them off). ``--out`` follows the
+Progress bars go to stderr on a terminal when the config's ``progress`` is on (``--progress`` / ``--no-progress``
+force them: :func:`learngame.infra.progress.resolve_progress`). ``--out`` follows the
 one rule of :func:`learngame.infra.runs.claim_output` (another run there needs ``--resume`` or ``--overwrite``). A run
 that fails before it wrote anything but its config (a wrong dataset) removes the folder it created; otherwise
 ``meta.json`` records ``status: failed: <error>`` (or ``interrupted``) next to what finished, and ``--resume``
@@ -18,7 +19,6 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
-import sys
 from pathlib import Path
 
 
@@ -37,8 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=None, help="seed of the held-out scenarios for --evaluate")
     parser.add_argument("--json", action="store_true", help="print JSON instead of text")
     parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                        help="progress bars and per-round lines on stderr (default: the config's progress, "
-                        "or on when stderr is a terminal)")
+                        help="progress bars and per-round lines on stderr (default: the config's progress, on a terminal)")
     from learngame.infra.scale import add_backend_arguments
 
     add_backend_arguments(parser, "BC/DAgger rollout batches (expert relabelling)")
@@ -64,10 +63,9 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = load_distill_config(args.config, args.overrides)
     backend = backend_from_args(args)
-    if args.progress is not None:
-        cfg.progress = args.progress
-    elif sys.stderr.isatty():
-        cfg.progress = True
+    from learngame.infra.progress import resolve_progress
+
+    cfg.progress = resolve_progress(args.progress, cfg.progress)
     if args.evaluate:
         out = claim_from_args(args, "distill")  # before the games: refused now, not after minutes of work
         ckpts = named_paths(args.evaluate)

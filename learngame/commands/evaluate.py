@@ -80,7 +80,9 @@ def run(args: argparse.Namespace) -> int:
         import datetime as _dt
 
         out = f"runs/{suite.name}-{_dt.datetime.now(_dt.timezone.utc).strftime('%Y%m%d-%H%M%S')}"
-    progress = args.progress if args.progress is not None else (sys.stderr.isatty() or None)
+    from learngame.infra.progress import resolve_progress
+
+    progress = resolve_progress(args.progress)  # the suite's own progress key is for library calls
     res = evaluate(suite, pursuers=_specs(args.pursuers), evaders=_specs(args.evaders), out=out,
                    progress=progress, workers=args.workers, doc=args.doc, backend=backend,
                    claims_doc=args.claims)

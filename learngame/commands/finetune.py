@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,7 +33,9 @@ def run(args: argparse.Namespace) -> int:
     from learngame.jobs.finetune import evaluate_checkpoints, evaluation_markdown, finetune, load_finetune_config
 
     cfg = load_finetune_config(args.config, args.overrides)
-    progress = args.progress if args.progress is not None else (cfg.progress and sys.stderr.isatty())
+    from learngame.infra.progress import resolve_progress
+
+    progress = resolve_progress(args.progress, cfg.progress)
     if progress != cfg.progress:
         cfg = dataclasses.replace(cfg, progress=bool(progress))
     from learngame.infra.runs import claim_from_args

@@ -22,7 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="write only the chunks i with i %% N == K; start N processes (the 2nd..Nth with --resume) to fill one dataset")
     p.add_argument("--threads", type=int, metavar="N", help="torch.set_num_threads(N) for this run (default: learngame --threads, i.e. 1)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="tqdm progress bar with ETA on stderr (default: the config's progress)")
+                   help="tqdm progress bar with ETA on stderr (default: the config's progress, on a terminal)")
     from learngame.infra.scale import add_backend_arguments
 
     add_backend_arguments(p, "chunks")
@@ -35,9 +35,10 @@ def run(args: argparse.Namespace) -> int:
     overrides = list(args.overrides)
     if args.out is not None:
         overrides.append(f"out={json.dumps(str(args.out))}")
-    if args.progress is not None:
-        overrides.append(f"progress={'true' if args.progress else 'false'}")
     cfg = load_generate_config(args.config, overrides)
+    from learngame.infra.progress import resolve_progress
+
+    cfg.progress = resolve_progress(args.progress, cfg.progress)
     backend = backend_from_args(args)
     if args.threads is not None:
         if args.threads < 1:

@@ -9,8 +9,8 @@ Examples::
     learngame reproduce-paper --mode continuous --doc docs/paper_reproduction.md --doc-tag continuous
     learngame reproduce-paper --from-run runs/paper --doc docs/paper_reproduction.md   # re-render only
 
-All eight cases take about 6 minutes on two cores (one to two and a half minutes per case); each case
-logs a line when it starts and ends, and on a terminal a progress bar shows its steps (``--no-progress``).
+Each case logs a line when it starts and ends (with its wall time; ``metrics.json`` holds the experts' time
+per decision), and on a terminal a progress bar shows its steps (``--no-progress``).
 Outcomes are the referee's names (``capture``, ``pursuer_collision``, ``evader_collision``, ``timeout``);
 :data:`learngame.paper.PAPER_WORDING` maps the paper's wording onto them.
 
@@ -63,8 +63,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _progress(flag: bool | None) -> bool:
-    """``--progress``/``--no-progress``, else on when stderr is a terminal."""
-    return sys.stderr.isatty() if flag is None else bool(flag)
+    from learngame.infra.progress import resolve_progress
+
+    return resolve_progress(flag)
 
 
 def _source_hashes() -> dict[str, str]:

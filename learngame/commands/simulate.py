@@ -174,9 +174,9 @@ def run(args: argparse.Namespace) -> int:
     else:
         params = scenario_params(cfg.scenario, N, device, dtype)
 
-    progress = args.progress
-    if progress is None:  # on a terminal; the bar itself appears only once the run lasts > 0.5 s
-        progress = sys.stderr.isatty()
+    from learngame.infra.progress import resolve_progress
+
+    progress = resolve_progress(args.progress)  # the bar itself appears only once the run lasts > 0.5 s
     traj = simulate(params, pursuer, evader, mode=cfg.scenario.event_mode, record_lookahead=True, progress=progress)
     rows = summarize(traj)
 

@@ -82,3 +82,14 @@ def quiet_guard(what: str, emit: Callable[[str], None] = say) -> Iterator[None]:
         yield
     finally:
         stop.set()
+
+
+def resolve_progress(flag: bool | None, configured: bool = True) -> bool:
+    """Whether a command draws progress bars: the one rule of every ``--progress`` / ``--no-progress``.
+
+    The flag wins when given; otherwise the config's ``progress`` key (``configured``; commands without one
+    pass ``True``) decides, and bars appear only on a terminal (stderr redirected to a log gets none).
+    """
+    if flag is not None:
+        return bool(flag)
+    return bool(configured) and sys.stderr.isatty()
