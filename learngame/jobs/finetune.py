@@ -88,7 +88,8 @@ from learngame.training import (
 )
 from learngame.training.fit import at_least, check_finite
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
+REPO_ROOT = Path(__file__).resolve().parents[2]
+"""The checkout this job runs from (learngame/jobs/ -> the repository root)."""
 
 
 # ======================================================================================================
