@@ -289,7 +289,7 @@ import contextlib, io, json, os, subprocess, sys
 mnt, cfg, out_cfg = sys.argv[1], sys.argv[2], sys.argv[3:]
 subprocess.run(["mount", "-t", "tmpfs", "-o", "size=600k", "tmpfs", mnt], check=True)
 from learngame.cli import main
-from learngame.jobs.generate import chunk_problems, completed_chunks, load_dataset
+from learngame.data.records import chunk_problems, completed_chunks, load_dataset
 
 def cli(*args):
     err = io.StringIO()
