@@ -65,8 +65,8 @@ def chase(starts, backend: str = "auto", settings: dict | None = None, pursuer: 
     ``pure_pursuit``)."""
     import torch
 
-    from learngame.config import load_game_config
-    from learngame.scenario import scenario_params
+    from learngame.game.config import load_game_config
+    from learngame.game.scenario import scenario_params
     from learngame.simulate import simulate, summarize
     from learngame.strategies import make_strategy
 

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 import torch
 
-from learngame.config import ConfigError
 from learngame.evaluation import EntryConfig, EvalSuiteConfig, evaluate, load_suite
 from learngame.evaluation import shield_report as SR
 from learngame.evaluation import stats as st
@@ -19,6 +18,7 @@ from learngame.evaluation.shield_report import ShieldConfig
 from learngame.evaluation.suite import build_scenarios, resolve_entries
 from learngame.game.dynamics import obstacle_position
 from learngame.game.events import Outcome
+from learngame.infra.config import ConfigError
 from learngame.rollout import Record, rollout
 from learngame.shield import ConstraintMonitor, ShieldedStrategy, collision_causes
 from learngame.shield.geometry import MAXMIN, unit

@@ -22,14 +22,14 @@ import pytest
 import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCES = ("pyproject.toml", "README.md", "learngame", "trainers", "configs", "checkpoints")
+SOURCES = ("pyproject.toml", "README.md", "learngame", "configs", "checkpoints")
 
 
 def test_pyproject_lists_every_package():
     """The explicit package list (needed for the data packages' mapping) names every package folder."""
     listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
-    found = {".".join(p.parent.relative_to(ROOT).parts) for top in ("learngame", "trainers")
-             for p in (ROOT / top).rglob("__init__.py") if "__pycache__" not in p.parts}
+    found = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "learngame").rglob("__init__.py")
+             if "__pycache__" not in p.parts}
     assert found <= listed, f"add to [tool.setuptools] packages: {sorted(found - listed)}"
 
 
@@ -117,7 +117,7 @@ def test_wheel_installs_and_runs_from_another_folder(tmp_path):
     # the evaluation harness's quick suite (shipped config, shipped checkpoints) and a named config
     _run([cli, "evaluate", "--quick", "--out", "evq", "--no-progress"], work, env)
     assert (work / "evq" / "report.md").is_file()
-    named = ("from learngame.config import load_game_config; from learngame.strategies import make_strategy\n"
+    named = ("from learngame.game.config import load_game_config; from learngame.strategies import make_strategy\n"
              "cfg = load_game_config('paper/DOC_colli'); s = make_strategy('pursuer', 'checkpoint:pursuer_risk_finetuned')\n"
              "print(cfg.pursuer.strategy, s.header['player'])")
     assert _run([str(py), "-c", named], work, env).stdout.split() == ["rhc", "pursuer"]

@@ -1,11 +1,12 @@
-"""``learngame distill --config FILE [--set key=value ...] [--out DIR [--resume]]``: BC + DAgger (trainers/distill.py).
+"""``learngame distill --config FILE [--set key=value ...] [--out DIR [--resume]]``: BC + DAgger (learngame/jobs/distill.py).
 
 With ``--evaluate NAME=CKPT ...`` it trains nothing: the evaluation harness plays the checkpoints and the
 config's expert against its opponent on held-out scenarios (``--episodes``, ``--seed``), and it prints the
 outcome rates (the same lines as ``learngame evaluate``) and the imitation metrics (a markdown table, or JSON).
 
-Progress bars go to stderr by default on a terminal (``--no-progress`` turns them off). ``--out`` follows the
-one rule of :func:`learngame.runs.claim_output` (another run there needs ``--resume`` or ``--overwrite``). A run
+Progress bars go to stderr on a terminal when the config's ``progress`` is on (``--progress`` / ``--no-progress``
+force them: :func:`learngame.infra.progress.resolve_progress`). ``--out`` follows the
+one rule of :func:`learngame.infra.runs.claim_output` (another run there needs ``--resume`` or ``--overwrite``). A run
 that fails before it wrote anything but its config (a wrong dataset) removes the folder it created; otherwise
 ``meta.json`` records ``status: failed: <error>`` (or ``interrupted``) next to what finished, and ``--resume``
 continues an interrupted one. A dataset with missing chunks is refused unless ``--allow-partial``; a
@@ -18,7 +19,6 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
-import sys
 from pathlib import Path
 
 
@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", required=True, help="distillation YAML (see configs/distill/)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a config value, e.g. --set dagger.rounds=2 (repeatable)")
-    from learngame.runs import add_output_arguments
+    from learngame.infra.runs import add_output_arguments
 
     add_output_arguments(parser, resumable=True)
     parser.add_argument("--allow-partial", action="store_true",
@@ -37,9 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=None, help="seed of the held-out scenarios for --evaluate")
     parser.add_argument("--json", action="store_true", help="print JSON instead of text")
     parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                        help="progress bars and per-round lines on stderr (default: the config's progress, "
-                        "or on when stderr is a terminal)")
-    from learngame.scale import add_backend_arguments
+                        help="progress bars and per-round lines on stderr (default: the config's progress, on a terminal)")
+    from learngame.infra.scale import add_backend_arguments
 
     add_backend_arguments(parser, "BC/DAgger rollout batches (expert relabelling)")
 
@@ -58,16 +57,15 @@ def _fresh_run_path(name: str, root: str | Path = "runs") -> Path:
 def run(args: argparse.Namespace) -> int:
     from learngame.evaluation.imitation import markdown_table
     from learngame.evaluation.report import rate_lines
-    from learngame.runs import claim_from_args
-    from learngame.scale import backend_from_args
-    from trainers.distill import distill, evaluate_checkpoints, load_distill_config
+    from learngame.infra.runs import claim_from_args
+    from learngame.infra.scale import backend_from_args
+    from learngame.jobs.distill import distill, evaluate_checkpoints, load_distill_config
 
     cfg = load_distill_config(args.config, args.overrides)
     backend = backend_from_args(args)
-    if args.progress is not None:
-        cfg.progress = args.progress
-    elif sys.stderr.isatty():
-        cfg.progress = True
+    from learngame.infra.progress import resolve_progress
+
+    cfg.progress = resolve_progress(args.progress, cfg.progress)
     if args.evaluate:
         out = claim_from_args(args, "distill")  # before the games: refused now, not after minutes of work
         ckpts = named_paths(args.evaluate)
@@ -75,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
         lines = rate_lines(res)
         if out is not None:
             from learngame.evaluation.report import write_run
-            from learngame.fsutil import write_text_atomic
+            from learngame.infra.fsutil import write_text_atomic
 
             write_run(res, out)
             write_text_atomic(Path(out, "imitation.json"), json.dumps(results, indent=2, default=str) + "\n")

@@ -1,4 +1,4 @@
-"""``learngame finetune --config FILE [--set key=value ...] [--out DIR]``: RCS fine-tuning (trainers/finetune.py).
+"""``learngame finetune --config FILE [--set key=value ...] [--out DIR]``: RCS fine-tuning (learngame/jobs/finetune.py).
 
 With ``--evaluate NAME=CKPT ...`` it trains nothing: the evaluation harness plays the checkpoints, the
 config's expert and the expert with the trained player's clearance margin on the same held-out scenarios
@@ -12,14 +12,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", required=True, help="fine-tuning YAML (see configs/finetune/)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a config value, e.g. --set iterations=200 (repeatable)")
-    from learngame.runs import add_output_arguments
+    from learngame.infra.runs import add_output_arguments
 
     add_output_arguments(parser)
     parser.add_argument("--evaluate", nargs="+", default=None, metavar="NAME=CKPT",
@@ -31,13 +30,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from learngame.commands.distill import named_paths
-    from trainers.finetune import evaluate_checkpoints, evaluation_markdown, finetune, load_finetune_config
+    from learngame.jobs.finetune import evaluate_checkpoints, evaluation_markdown, finetune, load_finetune_config
 
     cfg = load_finetune_config(args.config, args.overrides)
-    progress = args.progress if args.progress is not None else (cfg.progress and sys.stderr.isatty())
+    from learngame.infra.progress import resolve_progress
+
+    progress = resolve_progress(args.progress, cfg.progress)
     if progress != cfg.progress:
         cfg = dataclasses.replace(cfg, progress=bool(progress))
-    from learngame.runs import claim_from_args
+    from learngame.infra.runs import claim_from_args
 
     out = claim_from_args(args, "finetune")  # before any work: another run in --out needs --overwrite
     if args.evaluate:

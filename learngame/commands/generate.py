@@ -1,4 +1,4 @@
-"""``learngame generate``: expert-vs-expert datasets for distillation (see :mod:`trainers.generate`).
+"""``learngame generate``: expert-vs-expert datasets for distillation (see :mod:`learngame.jobs.generate`).
 
 Writes chunked tensordict memmaps to ``--out`` (or the config's ``out``); a killed run loses at most the
 chunk in flight and ``--resume`` finishes it. Prints the summary as one JSON line on stdout.
@@ -14,7 +14,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE", required=True, help="GenerateConfig YAML, e.g. configs/generate.yaml")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
                    help="override a config value, e.g. --set episodes=256 --set game.evader.strategy=deceptive")
-    from learngame.runs import add_output_arguments
+    from learngame.infra.runs import add_output_arguments
 
     add_output_arguments(p, resumable=True, what="dataset folder", default="the config's out")
     p.add_argument("--max-chunks", type=int, metavar="K", help="stop after writing K chunks in this call")
@@ -22,29 +22,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="write only the chunks i with i %% N == K; start N processes (the 2nd..Nth with --resume) to fill one dataset")
     p.add_argument("--threads", type=int, metavar="N", help="torch.set_num_threads(N) for this run (default: learngame --threads, i.e. 1)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="tqdm progress bar with ETA on stderr (default: the config's progress)")
-    from learngame.scale import add_backend_arguments
+                   help="tqdm progress bar with ETA on stderr (default: the config's progress, on a terminal)")
+    from learngame.infra.scale import add_backend_arguments
 
     add_backend_arguments(p, "chunks")
 
 
 def run(args: argparse.Namespace) -> int:
-    from learngame.scale import backend_from_args
-    from trainers.generate import generate, load_generate_config
+    from learngame.infra.scale import backend_from_args
+    from learngame.jobs.generate import generate, load_generate_config
 
     overrides = list(args.overrides)
     if args.out is not None:
         overrides.append(f"out={json.dumps(str(args.out))}")
-    if args.progress is not None:
-        overrides.append(f"progress={'true' if args.progress else 'false'}")
     cfg = load_generate_config(args.config, overrides)
+    from learngame.infra.progress import resolve_progress
+
+    cfg.progress = resolve_progress(args.progress, cfg.progress)
     backend = backend_from_args(args)
     if args.threads is not None:
         if args.threads < 1:
             raise ValueError(f"--threads: must be >= 1, got {args.threads}")
         import torch
 
-        from learngame.threads import set_loop_threads
+        from learngame.infra.threads import set_loop_threads
 
         torch.set_num_threads(args.threads)
         set_loop_threads(args.threads)  # the library's tiny-tensor loops follow the request too
@@ -54,14 +55,14 @@ def run(args: argparse.Namespace) -> int:
         k, n = (int(x) for x in args.shard.split("/"))
     except ValueError:
         raise ValueError(f"--shard: expected K/N (e.g. 1/2), got {args.shard!r}") from None
-    from learngame.config import check_device
+    from learngame.infra.config import check_device
+    from learngame.infra.runs import claim_from_args
     from learngame.limits import check_generate
-    from learngame.runs import claim_from_args
 
     check_device(cfg.resolved_device, "device" if cfg.device is not None else "game.device")
     check_generate(cfg)
     if args.overwrite:
-        from trainers.generate import refuse_if_being_written
+        from learngame.jobs.generate import refuse_if_being_written
 
         refuse_if_being_written(cfg.out)  # a live writer's dataset is never deleted under it
     claim_from_args(args, "generate", resumable=True, dataset=True, out=cfg.out)

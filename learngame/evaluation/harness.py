@@ -31,7 +31,8 @@ from learngame.evaluation.suite import (
     play_suite,
     resolve_entries,
 )
-from learngame.game.events import EVENTS, Outcome
+from learngame.game.events import Outcome
+from learngame.game.info import PLAYERS
 from learngame.game.referee import STATE_KEYS
 
 
@@ -103,7 +104,7 @@ class EvaluationResult:
                 rows.append({
                     "pursuer": p.pursuer, "evader": p.evader, "episode": e, "scenario": sc.names[s],
                     "draw": int(sc.draw[e]), "rho_1": rho[e][0], "rho_2": rho[e][1],
-                    "outcome": EVENTS[cols["outcome"][p.index][e] - 1] if cols["outcome"][p.index][e] else "running",
+                    "outcome": Outcome.name_of(cols["outcome"][p.index][e]),
                     "t_end": cols["t_end"][p.index][e], "steps": cols["steps"][p.index][e],
                     "min_clearance_pursuer": cols["clear_p"][p.index][e],
                     "min_clearance_evader": cols["clear_e"][p.index][e], "risk": cols["risk"][p.index][e],
@@ -198,7 +199,7 @@ def evaluate(
         progress: tqdm progress bar (default: the suite's ``progress``).
         workers: processes (default: the suite's ``workers``).
         doc: also write the report as this markdown file, figures copied next to it (needs ``out``).
-        backend: :class:`learngame.scale.Backend`; ``ray`` plays each group as a Ray task (same numbers).
+        backend: :class:`learngame.infra.scale.Backend`; ``ray`` plays each group as a Ray task (same numbers).
         instances: ``{player: {label: Strategy}}`` for entries whose strategy is ``instance`` (in-memory
             policies, e.g. a distillation round's network).
         record: ``(pursuer, evader, player)`` pairings whose decisions of ``player`` are kept
@@ -210,7 +211,7 @@ def evaluate(
     """
     t0 = time.perf_counter()
     load = _load_average()
-    from learngame.runs import git_commit
+    from learngame.infra.runs import git_commit
 
     commit = git_commit()  # at the start: the code that played the games
     notes: list[str] = []
@@ -232,7 +233,7 @@ def evaluate(
         raise ValueError("evaluate: claims_doc needs an out folder")
     scen = build_scenarios(cfg)
     entries = resolve_entries(cfg, instances)
-    for player in ("pursuer", "evader"):  # fail on a bad spec before anything is played
+    for player in PLAYERS:  # fail on a bad spec before anything is played
         for e in entries[player].values():
             e.make(cfg)
     pairings = build_pairings(cfg, entries)
@@ -337,7 +338,7 @@ def analyse(
             row["capture_time_median_informed"] = metrics[i_i]["capture_time_median"]
             row["capture_time_median_base"] = metrics[i_b]["capture_time_median"]
             res.information.append(row)
-    for player in ("pursuer", "evader"):
+    for player in PLAYERS:
         for name, lat in played.latency_batched[player].items():
             first = entries[player][name.split(" + ")[0]]
             spec = first.config.base_strategy if first.informed else first.config.strategy

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from learngame.config import ConfigError
+from learngame.infra.config import ConfigError
 
 PREFIX = "shielded:"
 SUFFIX = {"pursuer": "p", "evader": "e"}

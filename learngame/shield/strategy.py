@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,10 +29,11 @@ import torch
 from tensordict import TensorDict
 from torch import Tensor
 
-from learngame.config import ConfigError, ScenarioConfig
+from learngame.game.config import ScenarioConfig
+from learngame.game.info import PLAYERS, PURSUER_KEYS
 from learngame.game.referee import SPEED_RTOL, ActionError, check_strategy_action, strategy_label
 from learngame.game.sensitivity import RELEVANCE_FUNCTIONS
-from learngame.info import PURSUER_KEYS
+from learngame.infra.config import ConfigError
 from learngame.rollout import Latency, _sync
 from learngame.shield.geometry import (
     EDGE,
@@ -45,7 +47,7 @@ from learngame.shield.geometry import (
     project_heading,
     unit,
 )
-from learngame.strategies.base import Strategy
+from learngame.strategies.base import Strategy, settings_from
 
 PREFIX = "shielded:"
 _PURSUER_KEYS = frozenset(PURSUER_KEYS)
@@ -254,7 +256,7 @@ class ShieldedStrategy(Strategy):
 
     def __init__(self, player: str, inner: Strategy, settings: ShieldSettings, relevance: str = "logistic",
                  expert: Strategy | None = None) -> None:
-        if player not in ("pursuer", "evader"):
+        if player not in PLAYERS:
             raise ValueError(f"player must be 'pursuer' or 'evader', got {player!r}")
         if settings.risk_budget is not None and player != "pursuer":
             raise ValueError("a risk budget is the pursuer's (his RCS risk)")
@@ -469,9 +471,11 @@ def _reprefix(err: ConfigError, player: str, key: str) -> ConfigError:
 
 
 def make_shielded(player: str, inner_spec: str, settings: dict[str, Any], scenario: ScenarioConfig,
-                  device: str = "cpu") -> ShieldedStrategy:
-    """Registry factory of ``shielded:<inner_spec>`` (:class:`ShieldSettings`); errors name the setting."""
-    from learngame.strategies.registry import make_strategy, settings_from
+                  device: str = "cpu", *, build: Callable[..., Strategy]) -> ShieldedStrategy:
+    """Registry factory of ``shielded:<inner_spec>`` (:class:`ShieldSettings`); errors name the setting.
+
+    ``build`` is the registry's ``make_strategy`` (passed in, so the shield stays below the registry): it makes
+    the wrapped strategy and the fallback expert by name."""
 
     if not inner_spec:
         raise ConfigError(f"{player}.strategy: 'shielded:' needs the spec of the strategy it wraps, e.g. shielded:pure_pursuit")
@@ -481,14 +485,14 @@ def make_shielded(player: str, inner_spec: str, settings: dict[str, Any], scenar
     if cfg.expert == "deceptive" and player != "evader":
         raise ConfigError(f"{player}.settings.expert: 'deceptive' is the evader's expert (E_d)")
     try:
-        inner = make_strategy(player, inner_spec, cfg.inner_settings, scenario, device)
+        inner = build(player, inner_spec, cfg.inner_settings, scenario, device)
     except ConfigError as e:
         raise _reprefix(e, player, "inner_settings") from None
     expert = None
     if cfg.fallback == "rhc":
         spec = cfg.expert or _default_expert(player, inner)
         try:
-            expert = make_strategy(player, spec, {"margin": cfg.margin, **cfg.expert_settings}, scenario, device)
+            expert = build(player, spec, {"margin": cfg.margin, **cfg.expert_settings}, scenario, device)
         except ConfigError as e:
             raise _reprefix(e, player, "expert_settings") from None
     return ShieldedStrategy(player, inner, cfg, scenario.relevance, expert)
