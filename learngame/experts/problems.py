@@ -44,8 +44,9 @@ from torch import Tensor
 from learngame.game.dynamics import heading_to_velocity, pure_pursuit_rollout, rollout_positions
 from learngame.game.sensitivity import constraint_sensitivity, relevance_derivatives, rhc_risk
 
-PursuerModel = Callable[[Tensor, Tensor, Tensor, Tensor, Tensor], Tensor]
-"""``f(x_p0 [...,2], x_e_path [...,N,2], x_e0 [...,2], u_c [...], dt [...]) -> x_hat_p [...,N,2]`` (E_d)."""
+PursuerModel = Callable[..., Tensor]
+"""``f(x_p0 [...,2], x_e_path [...,N,2], x_e0 [...,2], u_c [...], dt [...]) -> x_hat_p [...,N,2]`` (E_d); a problem
+with ``model_context`` also passes ``context=[..., C]`` (its rows follow the instances through the solver)."""
 
 
 class ProblemSpec(NamedTuple):
@@ -164,6 +165,8 @@ def _pursuit_path(spec: ProblemSpec, T: dict[str, Tensor], X: Tensor, smooth: bo
     u_c, dt = _ex(T["u_c"], extra), _ex(T["dt"], extra)
     if spec.builtin_model:
         return pure_pursuit_rollout(xp0, X, x0, u_c, dt, _ex(T["pp_smooth"], extra) if smooth else 0.0)
+    if "model_context" in T:
+        return spec.model(xp0, X, x0, u_c, dt, context=_ex(T["model_context"], extra))
     return spec.model(xp0, X, x0, u_c, dt)
 
 
@@ -341,6 +344,9 @@ class HorizonProblem:
     pp_smooth: Tensor | float = 0.0
     """``delta_pp [M]`` of the smoothed pure-pursuit direction inside the solver (deceptive kind)."""
     pursuer_model: PursuerModel = pure_pursuit_rollout
+    model_context: Tensor | None = None
+    """``[M, C]`` per-instance data a custom ``pursuer_model`` needs besides the positions (e.g. a learned
+    opponent's information set, :mod:`learngame.exploit`), handed to it as ``context``."""
 
     def __post_init__(self) -> None:
         like = self.x0

@@ -45,6 +45,8 @@ register("evader", "flee", _no_settings(Flee))
 register("pursuer", "rhc", "learngame.experts.strategies:make_rhc_pursuer")
 register("evader", "rhc", "learngame.experts.strategies:make_rhc_evader")
 register("evader", "deceptive", "learngame.experts.strategies:make_deceptive_evader")
+register("pursuer", "respond", "learngame.exploit.planned:make_planned_responder")  # best responses (issue 21)
+register("evader", "respond", "learngame.exploit.planned:make_planned_responder")
 
 
 def make_strategy(
