@@ -85,7 +85,7 @@ from learngame.training import (
     validate_logger,
     with_true_rho,
 )
-from learngame.training.fit import at_least
+from learngame.training.fit import at_least, check_finite
 
 PLAYERS = ("pursuer", "evader")
 OTHER = {"pursuer": "evader", "evader": "pursuer"}
@@ -407,7 +407,6 @@ def train_round(
 
         bar = tqdm(it_range, desc=f"round {r}: {who}", unit="it", file=sys.stderr)
         it_range = bar
-    skipped = 0
     for it in it_range:
         policy.net.train()
         batch = batch.reset_done(world(who, draw(cfg, cfg.episodes, gen, rho_gen)))  # experts cold-start t = 0 rows
@@ -418,13 +417,11 @@ def train_round(
         loss = total_loss(terms)
         opt.zero_grad(set_to_none=True)
         loss.backward()
+        check_finite(loss, params_trained, f"round {r} ({who}), iteration {it}")  # stops at NaN/inf, no step
         norm = torch.nn.utils.clip_grad_norm_(params_trained, cfg.grad_clip if cfg.grad_clip > 0 else math.inf)
-        if torch.isfinite(norm):
-            opt.step()
-        else:
-            skipped += 1
+        opt.step()
         row = {"round": r, "player": who, "iteration": it, "lr": opt.param_groups[0]["lr"], "loss": float(loss.detach()),
-               "grad_norm": float(norm), "skipped_steps": skipped, "running_at_start": running}
+               "grad_norm": float(norm), "running_at_start": running}
         row.update({k: float(v.detach()) for k, v in terms.items()})
         rows.append(row)
         sched.step()
@@ -547,7 +544,11 @@ def eval_suite(cfg: FinetuneConfig, checkpoints: dict[str, str | Path], player: 
     a = cfg.acceptance
     qs = list(a.Q) if (a.Q is not None and player == "pursuer") else [None]
 
+    from learngame.strategies.registry import reads_belief
+
     def variants(label: str, spec: str, settings: dict) -> list[EntryConfig]:
+        if not (spec.startswith("checkpoint:") or reads_belief(player, spec)):
+            return [EntryConfig(label, spec, dict(settings))]  # Q would change nothing: one entry for every Q
         return [EntryConfig(label if q is None else f"{label} (Q={q:g})", spec, dict(settings), Q=q) for q in qs]
 
     own: list = []
@@ -561,6 +562,7 @@ def eval_suite(cfg: FinetuneConfig, checkpoints: dict[str, str | Path], player: 
         if a.matched_margin and margin > 0 and a.expert in ("rhc", "deceptive"):
             experts.append(f"expert {a.expert} (margin {margin:g})")
             own += variants(experts[-1], a.expert, {**a.expert_settings, "margin": margin})
+    belief_free = {x.name for x in own if x.Q is None and x.name in experts and qs != [None]}
     other = [EntryConfig("opponent", a.opponent if not a.opponent.startswith("checkpoint:") else
                          f"checkpoint:{checkpoint_path(a.opponent)}", dict(a.opponent_settings))]
     names = list(checkpoints)
@@ -573,7 +575,8 @@ def eval_suite(cfg: FinetuneConfig, checkpoints: dict[str, str | Path], player: 
             comps.append(ComparisonConfig(player, lab(name), lab(names[0]), outcomes=list(EVENTS)))
         for name in names:
             for e in experts:
-                comps.append(ComparisonConfig(player, lab(name), lab(e), outcomes=list(EVENTS)))
+                ref = e if e in belief_free else lab(e)
+                comps.append(ComparisonConfig(player, lab(name), ref, outcomes=list(EVENTS)))
     pursuers, evaders = (own, other) if player == "pursuer" else (other, own)
     suite = sampled_suite(f"{cfg.name}-eval", scenario=cfg.scenario, distribution=cfg.distribution, seed=a.seed,  # type: ignore[arg-type]
                           episodes=a.episodes, pursuers=pursuers, evaders=evaders, comparisons=comps, K=a.K,

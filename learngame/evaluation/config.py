@@ -30,11 +30,14 @@ from learngame.config import (
     _validate_Q,
     load_config,
 )
+from learngame.evaluation.shield_report import ShieldConfig
+from learngame.evaluation.shield_report import validate as validate_shield
 from learngame.resources import data_dir
 from learngame.uncertainty import TrueRhoConfig
 
 PLAYERS = ("pursuer", "evader")
 INFORMED = "informed:"
+SHIELDED = "shielded:"
 ENTRY_KEYS = ("name", "Q", "uncertainty")
 """Keys of a ``SPEC@key=value`` option that go to the entry itself (every other key is a strategy setting)."""
 CONFIG_DIR = data_dir("configs") / "eval"
@@ -71,9 +74,9 @@ class EntryConfig:
         if self.name:
             return self.name
         base = self.strategy
-        if base.startswith("checkpoint:") or base.startswith(INFORMED + "checkpoint:"):
-            prefix = INFORMED if self.informed else ""
-            base = prefix + "ckpt:" + Path(self.base_strategy.split(":", 1)[1]).stem
+        head, sep, path = base.partition("checkpoint:")
+        if sep and set(head.split(":")[:-1]) <= {"informed", "shielded"}:  # [informed:][shielded:]checkpoint:PATH
+            base = head + "ckpt:" + Path(path).stem
         opts = [f"{k}={_short(v)}" for k, v in self.settings.items()]
         if self.Q is not None:
             opts.append(f"Q={_short(self.Q)}")
@@ -92,6 +95,14 @@ class EntryConfig:
                 raise ConfigError(f"{key}.strategy: 'informed:' is a pursuer oracle (the evader knows rho already)")
         if self.informed and self.base_strategy.startswith(INFORMED):
             raise ConfigError(f"{key}.strategy: 'informed:' given twice")
+        from learngame.strategies.registry import reads_belief
+
+        if not reads_belief(player, self.base_strategy):
+            what = [w for w, on in (("'informed:'", self.informed), ("Q", self.Q is not None),
+                                    ("uncertainty", self.uncertainty is not None)) if on]
+            if what:
+                raise ConfigError(f"{key}: {self.base_strategy} ignores the risk weight, the uncertainty model and "
+                                  f"rho_bar, so {' and '.join(what)} would change nothing; drop it")
         if self.uncertainty is not None:
             unc = list(self.uncertainty)
             if not unc or len(set(unc)) != len(unc) or not (set(unc) <= set(CARTESIAN) or set(unc) <= set(POLAR)):
@@ -256,6 +267,8 @@ class EvalSuiteConfig:
     """``[deceptive evader, original evader]`` pairs: the deception gain of every pursuer that plays both."""
     information: list[list[str]] = field(default_factory=list)
     """``[pursuer, informed pursuer]`` pairs: the value of information against every evader both play."""
+    shield: list[ShieldConfig] = field(default_factory=list)
+    """Shielded entries and their unshielded twins: the report's *Safety shield* section (docs/shield.md)."""
     latency: LatencyConfig = field(default_factory=LatencyConfig)
     """Batch-1 latency measurement."""
     gallery: GalleryConfig = field(default_factory=GalleryConfig)
@@ -327,9 +340,17 @@ class EvalSuiteConfig:
                 for j, n in enumerate(pair):
                     if n not in names[player]:
                         raise ConfigError(f"{field_name}[{i}][{j}]: unknown {player} entry {n!r}")
+        validate_shield(self.shield, names, {"pursuer": {e.label: e.strategy for e in self.pursuers},
+                                             "evader": {e.label: e.strategy for e in self.evaders}})
+        from learngame.strategies.registry import reads_belief
+
         entries = {e.label: e for e in self.pursuers}
-        for i, (_, informed) in enumerate(self.information):
-            if not entries[informed].informed:
+        for i, (base, informed) in enumerate(self.information):
+            twin = entries[informed]
+            # a pursuer who ignores rho_bar (pure pursuit) is his own informed twin: a second plain entry
+            own_twin = not twin.informed and twin.strategy == entries[base].strategy \
+                and not reads_belief("pursuer", twin.strategy)
+            if not (twin.informed or own_twin):
                 raise ConfigError(f"information[{i}][1]: {informed!r} is not an 'informed:' pursuer entry")
 
 
@@ -349,11 +370,15 @@ def parse_entry(text: str, player: str) -> EntryConfig:
         name, head = head.split("=", 1)
         name = name.strip() or None
     entry = EntryConfig(name=name, strategy=head.strip())
+    seen: set[str] = set()
     for opt in opts:
         if "=" not in opt:
             raise ConfigError(f"--{player}s: option {opt!r} of {text!r} must look like key=value")
         k, raw = opt.split("=", 1)
         k = k.strip()
+        if k in seen:
+            raise ConfigError(f"--{player}s: {k!r} is given twice in {text!r}")
+        seen.add(k)
         try:
             val = yaml.safe_load(raw)
         except yaml.YAMLError:
@@ -393,7 +418,10 @@ def resolve_suite_path(path: str | Path | None) -> Path:
 
 def resolve_checkpoint(spec: str, base: Path | None) -> str:
     """``checkpoint:PATH`` with a relative PATH found from the current folder, else from the suite file's folder
-    or one of its parents (so ``checkpoint:checkpoints/x.pt`` works from anywhere in the repository)."""
+    or one of its parents (so ``checkpoint:checkpoints/x.pt`` works from anywhere in the repository); also
+    behind ``shielded:``."""
+    if spec.startswith(SHIELDED):
+        return SHIELDED + resolve_checkpoint(spec[len(SHIELDED):], base)
     if not spec.startswith("checkpoint:"):
         return spec
     raw = Path(spec.split(":", 1)[1])

@@ -23,7 +23,7 @@ import torch
 from tensordict import TensorDict
 from torch import Tensor
 
-from learngame.experts.problems import HorizonProblem, PursuerModel, risk_matrices
+from learngame.experts.problems import HorizonProblem, PursuerModel, capture_payoff, risk_matrices
 from learngame.experts.solver import (
     PP_SMOOTHING,
     SMOOTHING,
@@ -73,10 +73,29 @@ class GSOptions:
     ``auto``: the warm plan (plus the zig-zag start for the pursuer), the fans on both sides only where the
     warm plan passes the obstacle within :data:`LEAN_CLEARANCE`, and the full fans again for the rows whose
     warm solve ends poorly (infeasible, or not a certified KKT point). Cold decisions always get the fans."""
+    risk_starts: int = 8
+    """Scattered starts (:func:`scatter_starts`) added to the pursuer's first-sweep fans where his risk is on (``Q
+    != 0``) and the model obstacle is within the horizon's reach: the risk near the rim makes the problem
+    rugged (back-and-forth 'hover' plans in many sign patterns), which the constant-heading fans do not
+    sample. Measured on held-out near-obstacle P_r problems against the best of SLSQP and IPOPT from the same
+    starts: 95-98% within 1e-3 without them, 100% with 8 (N = 5 and 10, Cartesian and polar)."""
     select: str = "best"
     """Which visited iterate a decision returns: ``best`` by the game's own value (:func:`solve_game`), or
     ``last`` -- Algorithm 1 read literally (``u^k <- [u^1]_{j-1}``), whose answer on a 2-cycle or at the sweep
     cap depends on the parity of ``max_sweeps``."""
+    tie_tol: float = 1e-6
+    """``select: best``: game values within ``tie_tol (1 + |v|)`` of the best visited one count as equal, and the
+    tie goes to the plan pair that is closer on average over the horizon (pursuer; farther for the evader),
+    then to the later sweep. Exact ties are common: once the evader's reachable disc lies inside the
+    pursuer's, Gauss-Seidel 2-cycles between landing on her flee endpoint and landing behind her, both worth
+    ``J = |x_p - x_e| + 2 v_c N dt``; without a tie-break the choice fell to rounding noise (issue 22)."""
+    objective: str = "paper"
+    """The players' RHC payoff in Pursuer_Game / Evader_Game: ``paper`` (``J = |x_p^{k+N} - x_e^{k+N}|``, Sec. 5.1)
+    or ``capture`` (:func:`learngame.experts.problems.capture_payoff` of the two planned paths: a soft count of
+    the not-yet-captured samples plus the distance to go, so that capturing early beats arriving at step N).
+    E_d keeps the paper's payoff."""
+    capture_softness: float = 0.05
+    """``objective: capture``: width ``s`` of the soft capture indicator ``sigmoid((|x_p - x_e| - eps) / s)``."""
     solver: SolverOptions | None = None
 
 
@@ -123,6 +142,38 @@ def fan_starts(base: Tensor, K: int, spread: float, N: int) -> Tensor:
     return (base.unsqueeze(-1) + offs).unsqueeze(-1) + ripple
 
 
+def _primes(n: int) -> list[int]:
+    out, k = [], 2
+    while len(out) < n:
+        if all(k % p for p in out if p * p <= k):
+            out.append(k)
+        k += 1
+    return out
+
+
+def scatter_offsets(K: int, N: int) -> list[list[float]]:
+    """``K`` heading-offset sequences ``[K][N]`` spread over ``[-pi, pi)^N``: the Weyl sequence
+    ``2 pi frac(1/2 + k sqrt(p_j)) - pi`` (``p_j`` the j-th prime), deterministic and the same in every backend."""
+    alpha = [math.sqrt(p) % 1.0 for p in _primes(N)]
+    return [[2 * math.pi * ((0.5 + k * a) % 1.0) - math.pi for a in alpha] for k in range(1, K + 1)]
+
+
+def scatter_starts(base: Tensor, K: int, N: int) -> Tensor:
+    """``[B, K, N]``: ``base [B]`` plus :func:`scatter_offsets` (see ``GSOptions.risk_starts``)."""
+    off = torch.tensor(scatter_offsets(K, N), dtype=base.dtype, device=base.device).reshape(K, N)
+    return base[:, None, None] + off
+
+
+def risk_near(prob: HorizonProblem) -> Tensor:
+    """``[B]`` rows of a pursuer problem whose risk is on and whose model obstacle's circle comes within the
+    horizon's reach ``N s dt`` of his position (where :func:`scatter_starts` are added)."""
+    if prob.risk_P is None:
+        return torch.zeros(prob.M, dtype=torch.bool, device=prob.x0.device)
+    on = (prob.risk_P != 0).flatten(1).any(-1)
+    gap = torch.linalg.vector_norm(prob.x0.unsqueeze(1) - prob.w, dim=-1).amin(-1) - prob.r2.sqrt()
+    return on & (gap < prob.N * prob.step)
+
+
 def zigzag_start(x0: Tensor, target: Tensor, step: Tensor, N: int) -> Tensor:
     """Headings ``base +- delta`` alternating, with ``cos delta = min(1, |target - x0| / (N step))``: a path that
     ends ON the target when it is closer than the horizon's reach (the straight one overshoots). ``[B, 1, N]``."""
@@ -135,6 +186,18 @@ def zigzag_start(x0: Tensor, target: Tensor, step: Tensor, N: int) -> Tensor:
 def _heading(frm: Tensor, to: Tensor) -> Tensor:
     d = to - frm
     return torch.atan2(d[..., 1], d[..., 0])
+
+
+def _with_objective(prob: HorizonProblem, info: TensorDict, opts: GSOptions) -> HorizonProblem:
+    """The capture payoff's data (``GSOptions.objective``); the opponent's path starts as zeros (:func:`_sub`)."""
+    if opts.objective != "capture":
+        return prob
+    B = prob.M
+    prob.path = torch.zeros(B, opts.N, 2, dtype=prob.x0.dtype, device=prob.x0.device)
+    prob.eps = info["eps"]
+    prob.c_dt = (info["u_c"] - info["v_c"]) * info["dt"]
+    prob.soft = torch.full((B,), float(opts.capture_softness), dtype=prob.x0.dtype, device=prob.x0.device)
+    return prob
 
 
 def pursuer_problem(info: TensorDict, target: Tensor, opts: GSOptions, with_risk: bool) -> HorizonProblem:
@@ -153,7 +216,7 @@ def pursuer_problem(info: TensorDict, target: Tensor, opts: GSOptions, with_risk
             t_h = t_h - info["t"].unsqueeze(-1)
         prob.risk_P = risk_matrices(w, info["rho_bar"], t_h, Q, polar)
         prob.r_o, prob.rho_bar, prob.t_h, prob.Q, prob.polar = info["r_o"], info["rho_bar"], t_h, Q, polar
-    return prob
+    return _with_objective(prob, info, opts)
 
 
 def evader_problem(info: TensorDict, target: Tensor, opts: GSOptions, true_world: bool) -> HorizonProblem:
@@ -163,7 +226,8 @@ def evader_problem(info: TensorDict, target: Tensor, opts: GSOptions, true_world
     rho = info["rho"] if true_world else info["rho_bar"]
     w = true_obstacle(info["x_w0"].unsqueeze(-2), rho.unsqueeze(-2), t_h)
     r2 = _r2(info["r_o"], info["v_c"], rho, info["dt"], opts)
-    return HorizonProblem(kind="evader", x0=info["x_e"], speed=info["v_c"], dt=info["dt"], w=w, r2=r2, target=target)
+    prob = HorizonProblem(kind="evader", x0=info["x_e"], speed=info["v_c"], dt=info["dt"], w=w, r2=r2, target=target)
+    return _with_objective(prob, info, opts)
 
 
 def deceptive_problem(
@@ -223,6 +287,9 @@ class GameSolution:
     """The returned plan's own optimisation stopped at a kink without a certified KKT point."""
     capped_starts: Tensor | None = None
     """Inner starts (all sweeps, both players) cut short by the Newton iteration cap."""
+    tied: Tensor | None = None
+    """The returned iterate was chosen by the tie rule (``GSOptions.tie_tol``): by value alone, within rounding,
+    another visited iterate would have been returned."""
 
     def stats(self) -> TensorDict:
         B = self.converged.shape[0]
@@ -242,6 +309,7 @@ class GameSolution:
                 "value": self.value if self.value is not None else self.objective,
                 "stalled": self.stalled if self.stalled is not None else zb,
                 "capped_starts": self.capped_starts if self.capped_starts is not None else zl,
+                "tied": self.tied if self.tied is not None else zb,
             },
             batch_size=[B],
         )
@@ -266,29 +334,44 @@ LEAN_CLEARANCE = 0.25
 
 
 def _first_starts(prob: HorizonProblem, warm: Tensor, has_warm: Tensor, base: Tensor, n_starts: int, spread: float,
-                  zig: Tensor | None, full: bool) -> tuple[Tensor, Tensor]:
-    """First-sweep starts ``[B, K, N]`` and mask: ``[warm, (zig), fan(n_starts)]``; with ``full`` every start,
-    otherwise rows with a warm plan use the warm (and zig-zag) start, plus the fan only where the warm plan
-    leans on the obstacle."""
+                  zig: Tensor | None, full: bool, n_scatter: int = 0) -> tuple[Tensor, Tensor, Tensor]:
+    """First-sweep starts ``[B, K, N]``: ``[warm, (zig), fan(n_starts), (scatter(n_scatter))]``, the mask of every
+    start there is (the scattered ones only where :func:`risk_near`) and the mask used: with ``full`` every
+    start, otherwise rows with a warm plan use the warm (and zig-zag) start, plus the fan (and the scattered
+    starts) only where the warm plan leans on the obstacle."""
     N = warm.shape[-1]
     parts = [warm.unsqueeze(1)] + ([zig] if zig is not None else []) + [fan_starts(base, n_starts, spread, N)]
+    if n_scatter:
+        parts.append(scatter_starts(base, n_scatter, N))
     starts = torch.cat(parts, 1)
     K = starts.shape[1]
-    mask = torch.ones(starts.shape[0], K, dtype=torch.bool, device=warm.device)
+    every = torch.ones(starts.shape[0], K, dtype=torch.bool, device=warm.device)
+    if n_scatter:
+        every[:, K - n_scatter:] = risk_near(prob).unsqueeze(-1)
     if full:
-        return starts, mask
+        return starts, every, every
     X = prob.positions(warm)
     clear = torch.linalg.vector_norm(X - prob.w, dim=-1).amin(-1) - prob.r2.sqrt()
     need_fan = ~has_warm | (clear < LEAN_CLEARANCE)
     n_fixed = 1 + (1 if zig is not None else 0)
-    mask[:, n_fixed:] = need_fan.unsqueeze(-1)
-    return starts, mask
+    mask = every.clone()
+    mask[:, n_fixed:] &= need_fan.unsqueeze(-1)
+    return starts, every, mask
 
 
-def _sub(prob: HorizonProblem, idx: Tensor | None, target: Tensor) -> HorizonProblem:
-    """Rows ``idx`` of a decision batch's problem (all when ``None``) with the opponent's endpoint ``target``."""
+def _sub(prob: HorizonProblem, idx: Tensor | None, path: Tensor) -> HorizonProblem:
+    """Rows ``idx`` of a decision batch's problem (all when ``None``) against the opponent's planned positions
+    ``path [M, N, 2]`` (its endpoint is the paper payoff's target)."""
     p = prob if idx is None else prob.subset(idx)
-    return replace(p, target=target)
+    return replace(p, target=path[:, -1], path=None if p.path is None else path)
+
+
+def payoff(prob: HorizonProblem, X_p: Tensor, X_e: Tensor) -> Tensor:
+    """The exact RHC payoff of two planned paths ``[M, N, 2]`` under ``prob``'s objective (``prob``: a problem
+    of the same batch): ``|x_p^{k+N} - x_e^{k+N}|`` or the capture payoff."""
+    if prob.path is None:
+        return torch.linalg.vector_norm(X_p[:, -1] - X_e[:, -1], dim=-1)
+    return capture_payoff(torch.linalg.vector_norm(X_p - X_e, dim=-1), prob.eps, prob.c_dt, prob.soft)
 
 
 def _side_starts(theta: Tensor, lam: Tensor, base: Tensor, spread: float, N: int) -> tuple[Tensor, Tensor]:
@@ -369,22 +452,30 @@ def solve_game(
         sx_p, sx_e, su_c, sv_c, sdt = (t if idx is None else t[idx] for t in (x_p, x_e, u_c, v_c, dt))
         old_p, old_e = th_p[rows], th_e[rows]
         # --- pursuer's argmin given [v]_{j-1}
-        xe_end = plan_positions(sx_e, old_e, sv_c, sdt)[:, -1]
-        prob_p = _sub(prob_p_all, idx, xe_end)
+        Xe_old = plan_positions(sx_e, old_e, sv_c, sdt)
+        xe_end = Xe_old[:, -1]
+        prob_p = _sub(prob_p_all, idx, Xe_old)
         base_p = _heading(sx_p, xe_end)
         if j == 1:
             zig = zigzag_start(sx_p, xe_end, su_c * sdt, N)
+            n_sc = opts.risk_starts if prob_p.spec.risk else 0
             if wp is None:
-                starts = torch.cat([fan_starts(base_p, opts.n_starts, math.pi / 2, N), zig], 1)
-                res_p, _ = solve_multistart(prob_p, starts, sopts, opts.viol_tol)
+                starts = torch.cat([fan_starts(base_p, opts.n_starts, math.pi / 2, N), zig]
+                                   + ([scatter_starts(base_p, n_sc, N)] if n_sc else []), 1)
+                mask = None
+                if n_sc:
+                    mask = torch.ones(starts.shape[:2], dtype=torch.bool, device=dev)
+                    mask[:, -n_sc:] = risk_near(prob_p).unsqueeze(-1)
+                res_p, _ = solve_multistart(prob_p, starts, sopts, opts.viol_tol, start_mask=mask)
             else:
-                res_p = _solve_first(prob_p, wp, warm_p_ok, base_p, opts.n_starts, math.pi / 2, zig, opts, sopts)
+                res_p = _solve_first(prob_p, wp, warm_p_ok, base_p, opts.n_starts, math.pi / 2, zig, opts, sopts, n_sc)
         else:
             starts, mask = _side_starts(old_p, lam_p[rows], base_p, math.pi / 4, N)
             res_p, _ = solve_multistart(prob_p, starts, sopts, opts.viol_tol, lam_p[rows], mu_p[rows], mask)
         # --- evader's argmax given [u]_j
-        xp_end = plan_positions(sx_p, res_p.theta, su_c, sdt)[:, -1]
-        prob_e = _sub(prob_e_all, idx, xp_end)
+        Xp_new = plan_positions(sx_p, res_p.theta, su_c, sdt)
+        xp_end = Xp_new[:, -1]
+        prob_e = _sub(prob_e_all, idx, Xp_new)
         base_e = _heading(xp_end, sx_e)
         if j == 1:
             res_e = _solve_first(prob_e, old_e, warm_e_ok, base_e, opts.n_starts, 2 * math.pi / 3, None, opts, sopts)
@@ -393,11 +484,10 @@ def solve_game(
             res_e, _ = solve_multistart(prob_e, starts, sopts, opts.viol_tol, lam_e[rows], mu_e[rows], mask)
         # --- the game's value of this sweep's candidate plan (minimised sense)
         if pursuer_deciding:  # u_j against v_j = BR_E(u_j)
-            xe_new = plan_positions(sx_e, res_e.theta, sv_c, sdt)[:, -1]
-            val = replace(prob_p, target=xe_new).objective(res_p.theta)
+            val = _sub(prob_p, None, plan_positions(sx_e, res_e.theta, sv_c, sdt)).objective(res_p.theta)
             H.put(rows, j, res_p.theta, res_e.theta, val, res_p.violation, res_p.converged, res_p.stalled)
         elif j >= 2:  # v_{j-1} against u_j = BR_P(v_{j-1})
-            val = -torch.linalg.vector_norm(xp_end - xe_end, dim=-1)
+            val = -payoff(prob_p, Xp_new, Xe_old)
             H.put(rows, j - 1, res_p.theta, old_e, val, ev_viol[rows], ev_kkt[rows], ev_stal[rows])
         ev_viol[rows], ev_kkt[rows], ev_stal[rows] = res_e.violation, res_e.converged, res_e.stalled
         lam_p[rows], lam_e[rows] = res_p.lam, res_e.lam
@@ -425,22 +515,22 @@ def solve_game(
         th_pn = th_p.clone()
         if not bool(converged.all()):
             idx = (~converged).nonzero().squeeze(-1)
-            xe_end = plan_positions(x_e[idx], th_e[idx], v_c[idx], dt[idx])[:, -1]
-            starts, mask = _side_starts(th_p[idx], lam_p[idx], _heading(x_p[idx], xe_end), math.pi / 4, N)
-            res, _ = solve_multistart(_sub(prob_p_all, idx, xe_end), starts, sopts, opts.viol_tol, lam_p[idx],
+            Xe_i = plan_positions(x_e[idx], th_e[idx], v_c[idx], dt[idx])
+            starts, mask = _side_starts(th_p[idx], lam_p[idx], _heading(x_p[idx], Xe_i[:, -1]), math.pi / 4, N)
+            res, _ = solve_multistart(_sub(prob_p_all, idx, Xe_i), starts, sopts, opts.viol_tol, lam_p[idx],
                                       mu_p[idx], mask)
             th_pn[idx] = res.theta
             capped[idx] += res.capped
-        xp_end = plan_positions(x_p, th_pn, u_c, dt)[:, -1]
-        xe_end = plan_positions(x_e, th_e, v_c, dt)[:, -1]
-        H.put(torch.arange(B, device=dev), sweeps, th_pn, th_e, -torch.linalg.vector_norm(xp_end - xe_end, dim=-1),
-              ev_viol, ev_kkt, ev_stal)
+        val = -payoff(prob_p_all, plan_positions(x_p, th_pn, u_c, dt), plan_positions(x_e, th_e, v_c, dt))
+        H.put(torch.arange(B, device=dev), sweeps, th_pn, th_e, val, ev_viol, ev_kkt, ev_stal)
     rB = torch.arange(B, device=dev)
     if opts.select == "last":
         best = sweeps.clone()
         feasible = H.viol[rB, best] <= opts.viol_tol
+        tied = torch.zeros_like(feasible)
     else:
-        best, feasible = H.best(opts.viol_tol)
+        gap = _running_gap(x_p, H.theta_p, u_c, x_e, H.theta_e, v_c, dt)
+        best, feasible, tied = H.best(opts.viol_tol, opts.tie_tol, gap if pursuer_deciding else -gap)
     sol = _finish(info, opts, deciding, H.theta_p[rB, best], H.theta_e[rB, best], converged & H.kkt[rB, best],
                   sweeps, feasible, feasible)
     sol.cycled = cycled
@@ -449,6 +539,7 @@ def solve_game(
     sol.value = H.score[rB, best] if pursuer_deciding else -H.score[rB, best]
     sol.stalled = H.stalled[rB, best]
     sol.capped_starts = capped
+    sol.tied = tied
     return sol
 
 
@@ -465,42 +556,44 @@ def _solve_game_numba(info: TensorDict, opts: GSOptions, sopts: SolverOptions, p
     B, N = info["x_p"].shape[0], opts.N
     dev, dt_ = info["x_p"].device, info["x_p"].dtype
     gtol, feas = sopts.resolved(dt_)
-    dp, r2p = numba_rows(prob_p)
-    de, r2e = numba_rows(prob_e)
+    # fresh target / path arrays: the compiled loop writes the opponent's plans into them
+    dp = numba_rows(prob_p)._replace(tgt=np.zeros((B, 2)), path=np.zeros((B, N, 2)))
+    de = numba_rows(prob_e)._replace(tgt=np.zeros((B, 2)), path=np.zeros((B, N, 2)))
     f64 = lambda t: np.ascontiguousarray(t.detach().to(torch.float64).cpu().numpy())  # noqa: E731
     nanw = np.full((B, N), np.nan)
     wp = nanw if warm_p is None else f64(warm_p)
     we = nanw if warm_e is None else f64(warm_e)
     out = (np.zeros((B, N)), np.zeros((B, N)), np.zeros(B, np.bool_), np.zeros(B, np.int64), np.zeros(B, np.bool_),
            np.zeros(B, np.int64), np.zeros(B), np.zeros(B, np.bool_), np.zeros(B, np.bool_), np.zeros(B, np.int64),
-           np.zeros(B, np.bool_))
+           np.zeros(B, np.bool_), np.zeros(B, np.bool_))
     opt = _opt_vector(sopts, gtol, feas)
-    cg.solve_game(pursuer_deciding, bool(prob_p.spec.risk), ck.RELEVANCE_CODES[prob_p.relevance_name],
-                  dp[0], dp[1], dp[2], r2p, dp[4], dp[5], de[0], de[1], de[2], r2e, f64(info["u_c"]), f64(info["v_c"]),
-                  wp, warm_p is not None, we, opts.n_starts, opts.tol, opts.max_sweeps, opts.viol_tol,
-                  opts.cold_fans == "always", opts.select == "last", sopts.resolved_margin(dt_), sopts.warm_omega, opt,
-                  np.array(SMOOTHING), np.array(PP_SMOOTHING), *out)
-    th_p, th_e, conv, sweeps, cyc, best, value, feasible, stal, capped, kkt = (torch.from_numpy(x).to(dev) for x in out)
+    cg.solve_game(pursuer_deciding, bool(prob_p.spec.risk), ck.RELEVANCE_CODES[prob_p.relevance_name], dp, de,
+                  f64(info["u_c"]), f64(info["v_c"]), wp, warm_p is not None, we, opts.n_starts,
+                  np.array(scatter_offsets(opts.risk_starts, N)).reshape(opts.risk_starts, N), opts.tol,
+                  opts.max_sweeps, opts.viol_tol, opts.cold_fans == "always", opts.select == "last", opts.tie_tol,
+                  sopts.resolved_margin(dt_), sopts.warm_omega, opt, np.array(SMOOTHING), np.array(PP_SMOOTHING), *out)
+    th_p, th_e, conv, sweeps, cyc, best, value, feasible, stal, capped, kkt, tied = (torch.from_numpy(x).to(dev)
+                                                                                       for x in out)
     th_p, th_e, value = th_p.to(dt_), th_e.to(dt_), value.to(dt_)
     sol = _finish(info, opts, "pursuer" if pursuer_deciding else "evader", th_p, th_e, conv & kkt, sweeps, feasible,
                   feasible)
     sol.cycled, sol.sweep_capped, sol.chosen_sweep = cyc, ~conv & ~cyc, best
-    sol.value, sol.stalled, sol.capped_starts = value, stal, capped
+    sol.value, sol.stalled, sol.capped_starts, sol.tied = value, stal, capped, tied
     return sol
 
 
 def _solve_first(prob: HorizonProblem, warm: Tensor, has_warm: Tensor, base: Tensor, n_starts: int, spread: float,
-                 zig: Tensor | None, opts: GSOptions, sopts: SolverOptions) -> SolveResult:
+                 zig: Tensor | None, opts: GSOptions, sopts: SolverOptions, n_scatter: int = 0) -> SolveResult:
     """The first sweep's solve of one player (see ``GSOptions.cold_fans``)."""
     full = opts.cold_fans == "always"
-    starts, mask = _first_starts(prob, warm, has_warm, base, n_starts, spread, zig, full)
+    starts, every, mask = _first_starts(prob, warm, has_warm, base, n_starts, spread, zig, full, n_scatter)
     res, _ = solve_multistart(prob, starts, sopts, opts.viol_tol, start_mask=mask)
     if full:
         return res
-    poor = ~mask.all(-1) & ((res.violation > opts.viol_tol) | ~res.converged)
+    poor = (mask != every).any(-1) & ((res.violation > opts.viol_tol) | ~res.converged)
     if bool(poor.any()):
         idx = poor.nonzero().squeeze(-1)
-        again, _ = solve_multistart(prob.subset(idx), starts[idx], sopts, opts.viol_tol)
+        again, _ = solve_multistart(prob.subset(idx), starts[idx], sopts, opts.viol_tol, start_mask=every[idx])
         for f in ("theta", "lam", "objective", "violation", "converged", "stalled", "mu"):
             getattr(res, f)[idx] = getattr(again, f)
         res.iters[idx] += again.iters
@@ -529,18 +622,38 @@ class _History:
         self.kkt[rows, slot] = kkt
         self.stalled[rows, slot] = stalled
 
-    def best(self, viol_tol: float) -> tuple[Tensor, Tensor]:
-        """Per row the slot of the best feasible iterate (ties: the later sweep; the least violating one where
-        none is feasible) and whether it is feasible."""
+    def best(self, viol_tol: float, tie_tol: float = 0.0, gap: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
+        """Per row the slot of the best feasible iterate, whether it is feasible (the least violating one where
+        none is feasible) and whether the tie rule chose it (``tied``: another slot than by value alone).
+
+        Values within ``tie_tol (1 + |best|)`` of the best count as equal (``GSOptions.tie_tol``); among them the
+        smallest ``gap [B, S]`` wins (the deciding player's running-gap key, :func:`_running_gap`), then the
+        later sweep."""
         S = self.score.shape[1]
+        inf = torch.full_like(self.score, float("inf"))
         feas = (self.viol <= viol_tol) & torch.isfinite(self.score)
         any_f = feas.any(-1)
-        key = torch.where(any_f.unsqueeze(-1), torch.where(feas, self.score, torch.full_like(self.score, float("inf"))),
-                          torch.where(torch.isfinite(self.score), self.viol, torch.full_like(self.viol, float("inf"))))
+        key = torch.where(any_f.unsqueeze(-1), torch.where(feas, self.score, inf),
+                          torch.where(torch.isfinite(self.score), self.viol, inf))
         # later sweeps win ties: argmin over the reversed slot order
-        rev = key.flip(-1)
-        best = (S - 1) - rev.argmin(-1)
-        return best, feas.gather(1, best.unsqueeze(-1)).squeeze(-1)
+        by_value = (S - 1) - key.flip(-1).argmin(-1)
+        best = by_value
+        if gap is not None and tie_tol > 0:
+            kmin = key.amin(-1, keepdim=True)
+            near = feas & (key <= kmin + tie_tol * (1.0 + kmin.abs())) & any_f.unsqueeze(-1)
+            key = torch.where(any_f.unsqueeze(-1), torch.where(near, gap, inf), key)
+            best = (S - 1) - key.flip(-1).argmin(-1)
+        return best, feas.gather(1, best.unsqueeze(-1)).squeeze(-1), best != by_value
+
+
+def _running_gap(x_p: Tensor, th_p: Tensor, u_c: Tensor, x_e: Tensor, th_e: Tensor, v_c: Tensor, dt: Tensor) -> Tensor:
+    """Mean distance between the two plans over the horizon samples, ``[B, S]`` for ``th_* [B, S, N]``: the
+    tie-break of equal game values (a smaller one closes in earlier; the paper's original payoff is the
+    capture time, eq. tc_cost)."""
+    lead = lambda t: t.unsqueeze(1)  # noqa: E731
+    Xp = plan_positions(lead(x_p), th_p, lead(u_c), lead(dt))
+    Xe = plan_positions(lead(x_e), th_e, lead(v_c), lead(dt))
+    return torch.linalg.vector_norm(Xp - Xe, dim=-1).mean(-1)
 
 
 def _finish(info, opts, deciding, th_p, th_e, converged, sweeps, feas_p, feas_e, model=pure_pursuit_rollout,
@@ -554,13 +667,13 @@ def _finish(info, opts, deciding, th_p, th_e, converged, sweeps, feas_p, feas_e,
         w0 = nominal_obstacle(info["x_w0"], info["rho_bar"], info["t"])
         X, x0, feas = X_p, info["x_p"], feas_p
         if objective is None:
-            objective = pursuer_problem(info, X_e[:, -1], opts, True).objective(th_p)
+            objective = _sub(pursuer_problem(info, X_e[:, -1], opts, True), None, X_e).objective(th_p)
     else:
         w = true_obstacle(info["x_w0"].unsqueeze(-2), info["rho"].unsqueeze(-2), t_h)
         w0 = true_obstacle(info["x_w0"], info["rho"], info["t"])
         X, x0, feas = X_e, info["x_e"], feas_e
         if objective is None:
-            objective = evader_problem(info, X_p[:, -1], opts, True).objective(th_e)
+            objective = _sub(evader_problem(info, X_p[:, -1], opts, True), None, X_p).objective(th_e)
     r_o = info["r_o"]
     viol = (r_o.unsqueeze(-1) ** 2 - ((X - w) ** 2).sum(-1)).amax(-1).clamp_min(0.0)
     seg = segment_violation(x0, X, w0, w, r_o)
@@ -576,10 +689,11 @@ def deceptive_starts(flee: Tensor, to_obstacle: Tensor, n_starts: int, N: int) -
                       fan_starts(to_obstacle, max(3, (n_starts + 1) // 2), math.pi / 4, N)], 1)
 
 
-def inner_problem_starts(prob: HorizonProblem, base: Tensor, n_starts: int = 5) -> Tensor:
+def inner_problem_starts(prob: HorizonProblem, base: Tensor, n_starts: int = 5, risk_starts: int = 8) -> Tensor:
     """Cold starts of one single optimisation ``prob`` built as the experts build them: a fan around
-    ``base`` (plus the zig-zag start for the pursuer and evader kinds, the obstacle fan for E_d). Used by
-    the SLSQP comparisons so that they exercise the production starts."""
+    ``base`` (plus the zig-zag start for the pursuer, and the scattered starts where his risk is on near the
+    obstacle: ``GSOptions.risk_starts``; the obstacle fan for E_d). Used by the SLSQP comparisons so that they
+    exercise the production starts."""
     N = prob.N
     if prob.kind == "deceptive":
         to_obs = torch.atan2(prob.w_end[:, 1] - prob.x0[:, 1], prob.w_end[:, 0] - prob.x0[:, 0])
@@ -588,6 +702,11 @@ def inner_problem_starts(prob: HorizonProblem, base: Tensor, n_starts: int = 5) 
     starts = fan_starts(base, n_starts, spread, N)
     if prob.kind == "pursuer":
         starts = torch.cat([starts, zigzag_start(prob.x0, prob.target, prob.step, N)], 1)
+        if risk_starts and prob.spec.risk:
+            sc = scatter_starts(base, risk_starts, N)
+            far = ~risk_near(prob)  # rows without the scattered starts repeat their first start (pruned at once)
+            sc[far] = starts[far, :1]
+            starts = torch.cat([starts, sc], 1)
     return starts
 
 

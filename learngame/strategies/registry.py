@@ -14,12 +14,22 @@ import importlib
 from collections.abc import Callable
 from typing import Any
 
-from learngame.config import ConfigError, ScenarioConfig, from_dict, quote
+from learngame.config import ConfigError, ScenarioConfig, check_device, from_dict, quote
 from learngame.strategies.base import Flee, PurePursuit, Strategy
 
 Factory = Callable[[str, dict[str, Any], ScenarioConfig], Strategy]
 
 _REGISTRY: dict[tuple[str, str], Factory | str] = {}
+NUMBA_EXPERTS = ("rhc", "deceptive")
+BELIEF_FREE = {("pursuer", "pure_pursuit"), ("evader", "flee")}
+"""Strategies that read neither the pursuer's risk weight Q, his uncertainty model nor the nominal ``rho_bar``:
+a ``Q`` / ``uncertainty`` override or the ``informed:`` oracle of one would change nothing, so it is refused."""
+
+
+def reads_belief(player: str, spec: str) -> bool:
+    """Whether ``spec`` can react to Q, the uncertainty model or ``rho_bar`` (see :data:`BELIEF_FREE`)."""
+    return (player, spec) not in BELIEF_FREE
+"""Specs served by the numba-compiled CPU solvers (compiled once per install, :mod:`learngame.experts.warmup`)."""
 
 
 def register(player: str, name: str, factory: Factory | str) -> None:
@@ -76,6 +86,8 @@ def make_strategy(
         strat = make_shielded(player, spec.split(":", 1)[1], settings, scenario, device)
     else:
         entry = _REGISTRY.get((player, spec))
+        if entry is not None and "device" in settings:  # the game's device rule, before the strategy exists
+            check_device(settings["device"], f"{player}.settings.device")
         if entry is None:
             raise ConfigError(
                 f"{player}.strategy: unknown strategy {quote(spec)} for the {player}; choose from {strategy_names(player)}"
@@ -84,6 +96,10 @@ def make_strategy(
             mod, fn = entry.split(":")
             entry = getattr(importlib.import_module(mod), fn)
         strat = entry(player, settings, scenario)
+        if spec in NUMBA_EXPERTS and settings.get("backend", "auto") != "torch" and str(device).startswith("cpu"):
+            from learngame.experts.warmup import ensure_compiled
+
+            ensure_compiled()  # first numba expert of this process: compile (with progress) or load the cache
         if getattr(strat, "player", player) != player:
             raise ConfigError(f"{player}.strategy: {quote(spec)} is a {strat.player} strategy")
     strat.spec = spec  # named in errors about its actions (learngame.game.referee.check_strategy_action)
