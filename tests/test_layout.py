@@ -35,6 +35,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("learngame.evaluation",),  # the one evaluation path
     ("learngame.training",),  # losses, fit loop, differentiable rollouts, run bookkeeping
     ("learngame.limits",),  # work bounds of the commands
+    ("learngame.exploit",),  # best responses and exploitability (plays through evaluation; the trainer handed in)
     ("learngame.jobs", "learngame.jobs.generate", "learngame.jobs.distill", "learngame.jobs.finetune"),  # the recipes
     ("learngame.commands",),  # one module per CLI subcommand
     ("learngame.cli", "learngame"),  # the CLI and the lazy facade
