@@ -488,7 +488,10 @@ def test_real_sigint_exits_130_with_one_line(tmp_path):
     args = [sys.executable, "-m", "learngame", "generate", "--config", GEN,
             *sum((["--set", s] for s in CHEAP[:-3]), []), "--set", "episodes=400", "--set", "batch_size=2",
             "--out", "g", "--progress"]
-    proc = subprocess.Popen(args, cwd=tmp_path, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    # SIGINT at its default in the child: a child started with SIGINT ignored (an earlier test, or Ray's driver,
+    # can leave the pytest process so) never gets Python's KeyboardInterrupt handler and would run to the end
+    proc = subprocess.Popen(args, cwd=tmp_path, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     buf: list[bytes] = []
 
     def read():
