@@ -166,6 +166,9 @@ def solve_game(pursuer_deciding, risk, rid, Dp, De, up, ue, warm_p, has_wp, warm
     xe, ae, we, r2e = De.x0, De.a, De.w, De.r2
     tgt_p, tgt_e, path_p, path_e = Dp.tgt, De.tgt, Dp.path, De.path
     B, N = xp.shape[0], wp.shape[1]
+    # non-literal kind / risk: numba compiles a callee once per distinct CONSTANT argument (Literal types), which
+    # multiplied the first compile of the whole solver tree; np.int64 / np.bool_ values give one specialisation
+    k_p, k_e, no_risk = np.int64(PURSUER), np.int64(EVADER), np.bool_(False)
     S = max_sweeps + 1
     Xa, Xb = np.empty((N, 2)), np.empty((N, 2))
     th_p = np.zeros((B, N))
@@ -237,15 +240,15 @@ def solve_game(pursuer_deciding, risk, rid, Dp, De, up, ue, warm_p, has_wp, warm
                     for k in range(2, K):
                         mk[i, k] = every[i, k] and fan
             r_th, r_lam, r_mu, r_v, r_cv, r_st, r_cp = _solve(
-                PURSUER, risk, rid, rows, Dp, st, mk, np.zeros((M, N)), np.zeros(M), sp)
+                k_p, risk, rid, rows, Dp, st, mk, np.zeros((M, N)), np.zeros(M), sp)
             if has_wp and not cold_always:
-                _poor(PURSUER, risk, rid, rows, Dp, st, mk, every, sp, r_th,
+                _poor(k_p, risk, rid, rows, Dp, st, mk, every, sp, r_th,
                       r_lam, r_mu, r_v, r_cv, r_st, r_cp)
         else:
             st, mk = _side(old_p, lam_p, rows, xp, tgt_p, math.pi / 4)
             lm0, mu0 = _take(lam_p, mu_p, rows)
             r_th, r_lam, r_mu, r_v, r_cv, r_st, r_cp = _solve(
-                PURSUER, risk, rid, rows, Dp, st, mk, lm0, mu0, sp)
+                k_p, risk, rid, rows, Dp, st, mk, lm0, mu0, sp)
         # --- evader's argmax given [u]_j
         for i in range(M):
             b = rows[i]
@@ -266,14 +269,14 @@ def solve_game(pursuer_deciding, risk, rid, Dp, De, up, ue, warm_p, has_wp, warm
                     for k in range(1, K):
                         mk[i, k] = fan
             e_th, e_lam, e_mu, e_v, e_cv, e_st, e_cp = _solve(
-                EVADER, False, rid, rows, De, st, mk, np.zeros((M, N)), np.zeros(M), sp)
+                k_e, no_risk, rid, rows, De, st, mk, np.zeros((M, N)), np.zeros(M), sp)
             if not cold_always:
-                _poor(EVADER, False, rid, rows, De, st, mk, np.ones((M, K), np.bool_), sp, e_th, e_lam, e_mu, e_v, e_cv, e_st, e_cp)
+                _poor(k_e, no_risk, rid, rows, De, st, mk, np.ones((M, K), np.bool_), sp, e_th, e_lam, e_mu, e_v, e_cv, e_st, e_cp)
         else:
             st, mk = _side(old_e, lam_e, rows, tgt_e, xe, math.pi / 3)
             lm0, mu0 = _take(lam_e, mu_e, rows)
             e_th, e_lam, e_mu, e_v, e_cv, e_st, e_cp = _solve(
-                EVADER, False, rid, rows, De, st, mk, lm0, mu0, sp)
+                k_e, no_risk, rid, rows, De, st, mk, lm0, mu0, sp)
         # --- values, history, convergence
         for i in range(M):
             b = rows[i]
@@ -315,7 +318,7 @@ def solve_game(pursuer_deciding, risk, rid, Dp, De, up, ue, warm_p, has_wp, warm
                 old[i] = th_p[todo[i]]
             st, mk = _side(old, lam_p, todo, xp, tgt_p, math.pi / 4)
             lm0, mu0 = _take(lam_p, mu_p, todo)
-            n_th, _, _, _, _, _, n_cp = _solve(PURSUER, False, rid, todo, Dp, st, mk, lm0, mu0, sp)
+            n_th, _, _, _, _, _, n_cp = _solve(k_p, no_risk, rid, todo, Dp, st, mk, lm0, mu0, sp)
             for i in range(todo.shape[0]):
                 th_pn[todo[i]] = n_th[i]
                 capped[todo[i]] += n_cp[i]

@@ -1077,7 +1077,7 @@ def multistart(kind, risk, rid, idx, D, starts, mask, lam0, mu0, sp, out):
                 lam_s[i, j] = lam[r, j]
         it_s, cv_s, st_s, ac_s, pr_s = np.zeros(n, np.int64), np.zeros(n, np.bool_), np.zeros(n, np.bool_), \
             np.zeros(n, np.bool_), np.zeros(n, np.bool_)
-        _solve_rows(kind, risk, rid, inst_s, D, sm_s, pp_s, r2t, th_s, lam_s, mu_s, om_s, 1, sp.stage_iter, sp, it_s, cv_s,
+        _solve_rows(kind, risk, rid, inst_s, D, sm_s, pp_s, r2t, th_s, lam_s, mu_s, om_s, np.int64(1), sp.stage_iter, sp, it_s, cv_s,
                     st_s, ac_s, pr_s)
         for i in range(n):
             r = sel[i]
