@@ -78,7 +78,7 @@ def _time_worker(inst_dir: Path, games: list[str], N: int, out_json: Path) -> No
     from tensordict import TensorDict
 
     import learngame
-    from learngame.experts.gauss_seidel import GSOptions, solve_deceptive, solve_game
+    from learngame.experts.torch_backend.gauss_seidel import GSOptions, solve_deceptive, solve_game
 
     torch.set_num_threads(1)
     res = {"learngame_file": learngame.__file__}

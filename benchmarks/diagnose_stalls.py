@@ -168,8 +168,8 @@ def _to_np(info) -> dict[str, np.ndarray]:
 
 def decide_all(info, warm_p, warm_e, params_rows, more: int, ipopt_on: bool, settings: dict, progress: bool):
     """Every alternative decision at each stalled state: ``{name: (theta_p [M, N], theta_e [M, N])}``."""
-    from learngame.experts.gauss_seidel import GSOptions, solve_game
-    from learngame.experts.solver import SolverOptions
+    from learngame.experts.torch_backend.gauss_seidel import GSOptions, solve_game
+    from learngame.experts.torch_backend.solver import SolverOptions
 
     s = adapter.expert_settings("rhc", settings, "pursuer")
     base = GSOptions(N=s.N, tol=s.tol, max_sweeps=s.max_sweeps, n_starts=s.n_starts, margin=s.margin,

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from learngame.experts.gauss_seidel import (
+from learngame.experts.strategies import DeceptiveSettings, RHCSettings
+from learngame.experts.torch_backend.gauss_seidel import (
     GSOptions,
     evader_problem,
     inner_problem_starts,
@@ -18,8 +19,7 @@ from learngame.experts.gauss_seidel import (
     solve_deceptive,
     solve_game,
 )
-from learngame.experts.solver import solve_multistart
-from learngame.experts.strategies import DeceptiveSettings, RHCSettings
+from learngame.experts.torch_backend.solver import solve_multistart
 from learngame.game.config import ScenarioConfig
 from learngame.game.dynamics import heading_to_velocity, rollout_positions
 from learngame.game.info import pursuer_info
@@ -112,7 +112,7 @@ def test_infeasible_decision_is_flagged():
 
 def test_plans_accepted_as_feasible_satisfy_the_strict_constraint():
     """The referee's collision test is strict (|x - x_w| < r_o): an accepted plan may not touch it."""
-    from learngame.experts.solver import SolverOptions
+    from learngame.experts.torch_backend.solver import SolverOptions
     from learngame.game.dynamics import constraint_g, true_obstacle
 
     # An iteration cap leaves some solves unconverged, slightly outside the solver's internal tightening.

@@ -21,8 +21,8 @@ from tensordict import TensorDict
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.bench_symmetry import ISSUE_TABLE, chase, symmetric_starts  # noqa: E402
-from learngame.experts.gauss_seidel import GSOptions, solve_game  # noqa: E402
-from learngame.experts.solver import SolverOptions  # noqa: E402
+from learngame.experts.torch_backend.gauss_seidel import GSOptions, solve_game  # noqa: E402
+from learngame.experts.torch_backend.solver import SolverOptions  # noqa: E402
 from tests.fixtures.slsqp import random_info  # noqa: E402
 
 D = torch.float64

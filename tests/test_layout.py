@@ -48,12 +48,7 @@ JOBS = ("learngame.jobs",)
 """The recipes: imported only by :data:`CLI`."""
 CLI = ("learngame.commands", "learngame.cli", "learngame.__main__")
 
-ALLOWED: dict[tuple[str, str], str] = {
-    ("learngame.experts.warmup", "learngame.simulate"):
-        "the numba compile step plays one tiny game; it moves with the experts' restructuring (issue 18)",
-    ("learngame.experts.warmup", "learngame.strategies.registry"):
-        "the numba compile step builds the experts by name; it moves with the experts' restructuring",
-}
+ALLOWED: dict[tuple[str, str], str] = {}
 """(importer, imported) pairs exempt from the order, each with its reason; an unused entry fails the test."""
 
 

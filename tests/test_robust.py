@@ -616,8 +616,8 @@ def test_numba_compiles_are_announced_with_heartbeats(monkeypatch):
     pytest.importorskip("numba")
     from numba import njit
 
-    from learngame.experts import warmup
     from learngame.infra import progress
+    from learngame.strategies import warmup
 
     said: list[str] = []
     watch = warmup._CompileWatch(said.append)

@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 import torch
 
-from learngame.experts import cpu_kernels as ck
-from learngame.experts.gauss_seidel import GSOptions, inner_problem_starts, solve_game
 from learngame.experts.linalg import modified_newton
+from learngame.experts.numba_backend import kernels as ck
 from learngame.experts.problems import derivs
-from learngame.experts.solver import SolverOptions, _iteration_fn, numba_rows, solve_multistart
 from learngame.experts.strategies import DeceptiveSettings, RHCSettings
+from learngame.experts.torch_backend.gauss_seidel import GSOptions, inner_problem_starts, solve_game
+from learngame.experts.torch_backend.solver import SolverOptions, _iteration_fn, numba_rows, solve_multistart
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from tests.fixtures.slsqp import GAMES, random_info, random_inner_problems  # noqa: E402
@@ -68,7 +68,7 @@ def test_numba_kernels_equal_the_torch_problem_functions(game, objective):
     lam = torch.rand(M, N, generator=g, dtype=D)
     mu = torch.full((M,), 30.0, dtype=D)
     # torch: L_A = F + AL penalty, derivatives by the solver's own pieces
-    from learngame.experts.solver import _al_terms
+    from learngame.experts.torch_backend.solver import _al_terms
 
     T = prob.tensors()
     alv, GX, HX, _ = _al_terms(T, prob.positions(theta), lam, mu, prob.r2)
@@ -196,7 +196,7 @@ def test_best_visited_iterate_does_not_depend_on_the_parity_of_the_sweep_cap():
 
 @pytest.mark.parametrize("game,deciding", [("P_r_cartesian", "pursuer"), ("E_o", "evader")])
 def test_gauss_seidel_on_numba_equals_the_torch_loop(game, deciding):
-    """The compiled decision loop (cpu_games) makes the same decisions as the torch Gauss-Seidel loop."""
+    """The compiled decision loop (numba_backend.games) makes the same decisions as the torch Gauss-Seidel loop."""
     B, N = 24, 8
     info = random_info(game, B, seed=7)
     g = torch.Generator().manual_seed(2)

@@ -42,18 +42,19 @@ def _run(cmd: list[str], cwd: Path, env: dict[str, str], timeout: int = 600) -> 
 def _warm_numba_cache(installed: Path) -> None:
     """Copy the source tree's numba cache files beside the installed, byte-identical sources (numba keys a
     cache on the source file's mtime and size, so the installed copies get the sources' mtimes)."""
-    import learngame.experts.cpu_games  # noqa: F401 - compiles (or loads) the source tree's cache
+    import learngame.experts.numba_backend.games  # noqa: F401 - compiles (or loads) the source tree's cache
     import learngame.policies.fast  # noqa: F401
 
-    for sub in ("experts", "game", "policies"):
-        src = ROOT / "learngame" / sub
-        dst = installed / sub
+    for cache in sorted((ROOT / "learngame").rglob("__pycache__")):
+        if not any(cache.glob("*.nbi")):
+            continue
+        src = cache.parent
+        dst = installed / src.relative_to(ROOT / "learngame")
         for py in src.glob("*.py"):
             if (dst / py.name).is_file() and (dst / py.name).read_bytes() == py.read_bytes():
                 st = py.stat()
                 os.utime(dst / py.name, ns=(st.st_atime_ns, st.st_mtime_ns))
-        cache = src / "__pycache__"
-        if cache.is_dir():
+        if dst.is_dir():
             (dst / "__pycache__").mkdir(exist_ok=True)
             for f in list(cache.glob("*.nbi")) + list(cache.glob("*.nbc")):
                 shutil.copy2(f, dst / "__pycache__" / f.name)

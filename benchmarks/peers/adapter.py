@@ -22,10 +22,10 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from learngame.experts import gauss_seidel as _gs
 from learngame.experts import problems as _problems
-from learngame.experts import solver as _solver
 from learngame.experts.strategies import DeceptiveSettings, RHCSettings
+from learngame.experts.torch_backend import gauss_seidel as _gs
+from learngame.experts.torch_backend import solver as _solver
 from learngame.strategies.registry import make_strategy, settings_from
 
 from .np_problems import PeerOptions

@@ -2,7 +2,7 @@
 E_d's single optimisation, with any inner solver (:class:`~benchmarks.peers.numpy_slsqp.SlsqpInner`,
 :class:`~benchmarks.peers.casadi_ipopt.IpoptInner`).
 
-A faithful copy of ``learngame.experts.gauss_seidel`` for one decision: the same problems (nominal
+A faithful copy of ``learngame.experts.torch_backend.gauss_seidel`` for one decision: the same problems (nominal
 obstacle in Pursuer_Game, the TRUE one for the evader's own argmax in Evader_Game, her model of his argmin
 without risk), the same starts (warm start + fans + zig-zag at the first sweep, the previous plan after),
 the same first-sweep rule for warm decisions (the fans only for a cold decision, a warm plan passing the

@@ -339,7 +339,7 @@ def deceptive_problem(info: dict, opts: PeerOptions, alpha_o: float, alpha_d: fl
 
 
 # --------------------------------------------------------------------------------------------------
-# the expert's starts, in numpy (tests check them against learngame.experts.gauss_seidel)
+# the expert's starts, in numpy (tests check them against learngame.experts.torch_backend.gauss_seidel)
 # --------------------------------------------------------------------------------------------------
 
 

@@ -18,8 +18,8 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.quiet:
         print("learngame: loading torch and the RHC experts ...", file=sys.stderr, flush=True)
-    from learngame.experts.warmup import ensure_compiled
     from learngame.infra.progress import quiet_guard
+    from learngame.strategies.warmup import ensure_compiled
 
     with quiet_guard("loading torch and the experts"):
         ensure_compiled(verbose=not args.quiet)

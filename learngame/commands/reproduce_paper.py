@@ -177,7 +177,7 @@ def _check_cases(cases: list, args: argparse.Namespace) -> None:
         check_simulate(cfg, 1)
         experts |= cfg.pursuer.strategy in NUMBA_EXPERTS or cfg.evader.strategy in NUMBA_EXPERTS
     if experts and str(args.device or "cpu").startswith("cpu"):
-        from learngame.experts.warmup import ensure_compiled
+        from learngame.strategies.warmup import ensure_compiled
 
         ensure_compiled()  # the experts' numba solvers: compiled with progress lines the first time per install
 

@@ -1,11 +1,11 @@
 """Every constant and shared option of the RHC experts, once.
 
 :class:`GameFields` holds the settings of Algorithm 1 that shape the problems and the Gauss-Seidel loop; the
-solver options (:class:`~learngame.experts.gauss_seidel.GSOptions`), the strategies' YAML settings
+solver options (:class:`~learngame.experts.torch_backend.gauss_seidel.GSOptions`), the strategies' YAML settings
 (:class:`~learngame.experts.strategies.RHCSettings`) and the benchmark peers (``benchmarks/peers``) all extend or
 use this one class, so a field is defined, defaulted and documented here only. The constants below are read by
-both solver backends (torch: :mod:`learngame.experts.solver`, :mod:`learngame.experts.gauss_seidel`; numba:
-:mod:`learngame.experts.cpu_kernels`, :mod:`learngame.experts.cpu_games`) and by the peers.
+both solver backends (torch: :mod:`learngame.experts.torch_backend.solver`, :mod:`learngame.experts.torch_backend.gauss_seidel`; numba:
+:mod:`learngame.experts.numba_backend.kernels`, :mod:`learngame.experts.numba_backend.games`) and by the peers.
 """
 
 from __future__ import annotations
@@ -89,7 +89,7 @@ instances (N = 10) against the best of the numpy-SLSQP and IPOPT peers: no smoot
 
 
 class TrustRegion(NamedTuple):
-    """Constants of the trust-region step (:func:`learngame.experts.solver._tr_iteration`)."""
+    """Constants of the trust-region step (:func:`learngame.experts.torch_backend.solver._tr_iteration`)."""
 
     eta: float = 0.05
     """Accept a step at ``rho >= eta``."""

@@ -21,9 +21,9 @@ import torch
 from tensordict import TensorDict
 from torch import Tensor
 
-from learngame.experts.gauss_seidel import GameSolution, GSOptions, solve_deceptive, solve_game
-from learngame.experts.solver import SolverOptions
 from learngame.experts.spec import GameFields
+from learngame.experts.torch_backend.gauss_seidel import GameSolution, GSOptions, solve_deceptive, solve_game
+from learngame.experts.torch_backend.solver import SolverOptions
 from learngame.game.config import ScenarioConfig
 from learngame.game.dynamics import heading_to_velocity
 from learngame.game.info import PURSUER_KEYS

@@ -2,7 +2,7 @@
 
 :func:`say` prints ``learngame: ...`` on stderr and records when; :func:`quiet_guard` wraps a block (imports,
 set-up, a first numba compile) and prints ``... still <what> (N s)`` whenever nothing was said for
-:data:`HEARTBEAT_S` seconds. The numba compile watcher (:mod:`learngame.experts.warmup`) uses the same clock,
+:data:`HEARTBEAT_S` seconds. The numba compile watcher (:mod:`learngame.strategies.warmup`) uses the same clock,
 so the two never speak over each other.
 """
 

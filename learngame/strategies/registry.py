@@ -30,7 +30,7 @@ a ``Q`` / ``uncertainty`` override or the ``informed:`` oracle of one would chan
 def reads_belief(player: str, spec: str) -> bool:
     """Whether ``spec`` can react to Q, the uncertainty model or ``rho_bar`` (see :data:`BELIEF_FREE`)."""
     return (player, spec) not in BELIEF_FREE
-"""Specs served by the numba-compiled CPU solvers (compiled once per install, :mod:`learngame.experts.warmup`)."""
+"""Specs served by the numba-compiled CPU solvers (compiled once per install, :mod:`learngame.strategies.warmup`)."""
 
 
 def register(player: str, name: str, factory: Factory | str) -> None:
@@ -98,7 +98,7 @@ def make_strategy(
             entry = getattr(importlib.import_module(mod), fn)
         strat = entry(player, settings, scenario)
         if spec in NUMBA_EXPERTS and settings.get("backend", "auto") != "torch" and str(device).startswith("cpu"):
-            from learngame.experts.warmup import ensure_compiled
+            from learngame.strategies.warmup import ensure_compiled
 
             ensure_compiled()  # first numba expert of this process: compile (with progress) or load the cache
         if getattr(strat, "player", player) != player:

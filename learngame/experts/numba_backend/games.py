@@ -1,9 +1,9 @@
 """Algorithm 1 (Gauss-Seidel) compiled for the CPU with numba: a whole batch of decisions in one call.
 
-The same loop as :func:`learngame.experts.gauss_seidel.solve_game` -- first-sweep starts (warm plan, fans,
+The same loop as :func:`learngame.experts.torch_backend.gauss_seidel.solve_game` -- first-sweep starts (warm plan, fans,
 zig-zag; ``cold_fans``), later-sweep side starts, warm multipliers and penalties between sweeps, the
 convergence and 2-cycle tests, the game's value of every visited iterate and the best-iterate answer --
-with the inner solves of :func:`learngame.experts.cpu_kernels.multistart`. Batched like the torch version
+with the inner solves of :func:`learngame.experts.numba_backend.kernels.multistart`. Batched like the torch version
 (each sweep solves every still-active decision), so the two agree decision by decision (tested); what it
 removes is the per-sweep Python: at batch 1 a decision costs a fraction of a millisecond.
 """
@@ -16,8 +16,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from learngame.experts import cpu_kernels, spec
-from learngame.experts.cpu_kernels import EVADER, PURSUER, MultiOut, _capture, _relevance, multistart
+from learngame.experts import spec
+from learngame.experts.numba_backend import kernels as cpu_kernels
+from learngame.experts.numba_backend.kernels import EVADER, PURSUER, MultiOut, _capture, _relevance, multistart
 from learngame.experts.spec import LEAN_CLEARANCE
 
 
@@ -156,7 +157,7 @@ def _payoff(xp, thp, ap, xe, the, ae, cap, Xp, Xe):
 @njit(cache=True, error_model="numpy")
 def solve_game(pursuer_deciding, risk, rid, Dp, De, up, ue, warm_p, has_wp, warm_e, gp, sp, out):
     """Algorithm 1 for ``B`` decisions (see the module docstring): the pursuer's and the evader's problems
-    ``Dp, De`` (:class:`~learngame.experts.cpu_kernels.Data`; their ``tgt`` and ``path`` are overwritten with the
+    ``Dp, De`` (:class:`~learngame.experts.numba_backend.kernels.Data`; their ``tgt`` and ``path`` are overwritten with the
     opponent's plans sweep by sweep), ``up, ue`` the players' speeds; ``warm_p/warm_e [B, N]`` (NaN rows: none;
     ``has_wp`` False: no pursuer warm slot at all); ``gp``: :class:`GameParams`, ``sp``: the inner solver's
     ``cpu_kernels.SolverParams``; results in ``out`` (:class:`GameOut`)."""

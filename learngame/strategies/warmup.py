@@ -1,7 +1,6 @@
 """Compile the RHC experts' numba solvers once per install, and say so while it happens.
 
-The CPU backend of the experts (:mod:`learngame.experts.cpu_kernels`, :mod:`learngame.experts.cpu_games`) is
-numba-compiled on first use and cached next to the sources (``cache=True``). On a fresh clone that first
+The CPU backend of the experts (:mod:`learngame.experts.numba_backend`) is numba-compiled on first use and cached next to the sources (``cache=True``). On a fresh clone that first
 compile takes minutes (:data:`COMPILE_ESTIMATE_S`); later processes load the cache in about a second. So that
 a first run never looks hung:
 

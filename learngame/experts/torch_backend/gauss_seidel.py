@@ -24,8 +24,15 @@ from tensordict import TensorDict
 from torch import Tensor
 
 from learngame.experts.problems import HorizonProblem, PursuerModel, capture_payoff, risk_matrices
-from learngame.experts.solver import SolveResult, SolverOptions, numba_rows, solve_multistart, solver_params, use_numba
 from learngame.experts.spec import LEAN_CLEARANCE, GameFields, scatter_offsets
+from learngame.experts.torch_backend.solver import (
+    SolveResult,
+    SolverOptions,
+    numba_rows,
+    solve_multistart,
+    solver_params,
+    use_numba,
+)
 from learngame.game.dynamics import (
     heading_to_velocity,
     nominal_obstacle,
@@ -483,11 +490,11 @@ def _solve_game_numba(info: TensorDict, opts: GSOptions, sopts: SolverOptions, p
                       prob_p: HorizonProblem, prob_e: HorizonProblem, warm_p: Tensor | None,
                       warm_e: Tensor | None) -> GameSolution:
     """:func:`solve_game` on the numba backend: the whole loop in one compiled call
-    (:func:`learngame.experts.cpu_games.solve_game`)."""
+    (:func:`learngame.experts.numba_backend.games.solve_game`)."""
     import numpy as np
 
-    from learngame.experts import cpu_games as cg
-    from learngame.experts import cpu_kernels as ck
+    from learngame.experts.numba_backend import games as cg
+    from learngame.experts.numba_backend import kernels as ck
 
     B, N = info["x_p"].shape[0], opts.N
     dev, dt_ = info["x_p"].device, info["x_p"].dtype

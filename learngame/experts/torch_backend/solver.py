@@ -579,7 +579,7 @@ def solve_multistart(
 
 
 # ------------------------------------------------------------------------------------------------
-# CPU backend (numba): the same algorithm, compiled scalar code (learngame.experts.cpu_kernels)
+# CPU backend (numba): the same algorithm, compiled scalar code (learngame.experts.numba_backend.kernels)
 # ------------------------------------------------------------------------------------------------
 
 
@@ -608,9 +608,9 @@ def _np(t: Tensor | None, shape: tuple[int, ...]) -> np.ndarray:
 
 
 def numba_rows(prob: HorizonProblem):
-    """The problem's per-instance data as float64 arrays for :mod:`learngame.experts.cpu_kernels`
-    (:class:`~learngame.experts.cpu_kernels.Data`)."""
-    from learngame.experts.cpu_kernels import Data
+    """The problem's per-instance data as float64 arrays for :mod:`learngame.experts.numba_backend.kernels`
+    (:class:`~learngame.experts.numba_backend.kernels.Data`)."""
+    from learngame.experts.numba_backend.kernels import Data
 
     M, N = prob.M, prob.N
     cap = np.zeros((M, 3))
@@ -629,7 +629,7 @@ def _multistart_numba(
     prob: HorizonProblem, starts: Tensor, opts: SolverOptions, viol_tol: float, lam0: Tensor | None,
     mu0: Tensor | None = None, start_mask: Tensor | None = None,
 ) -> tuple[SolveResult, Tensor]:
-    from learngame.experts import cpu_kernels as ck
+    from learngame.experts.numba_backend import kernels as ck
 
     M, K, N = starts.shape
     out_dtype, dev = starts.dtype, starts.device
@@ -647,8 +647,8 @@ def _multistart_numba(
 
 
 def solver_params(opts: SolverOptions, dtype: torch.dtype, viol_tol: float):
-    """``opts`` resolved for ``dtype`` as the numba kernels read them (``cpu_kernels.SolverParams``)."""
-    from learngame.experts.cpu_kernels import SolverParams
+    """``opts`` resolved for ``dtype`` as the numba kernels read them (``numba_backend.kernels.SolverParams``)."""
+    from learngame.experts.numba_backend.kernels import SolverParams
 
     gtol, feas = opts.resolved(dtype)
     return SolverParams(

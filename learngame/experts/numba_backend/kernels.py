@@ -1,6 +1,6 @@
 """The inner solver compiled for the CPU with numba: one instance at a time, scalar code, no per-op overhead.
 
-The torch solver (:mod:`learngame.experts.solver`) runs every instance of a batch in lockstep with tensor
+The torch solver (:mod:`learngame.experts.torch_backend.solver`) runs every instance of a batch in lockstep with tensor
 ops; on a CPU each op costs microseconds of dispatch on ``[M, 10]``-sized tensors, so a batch-1 decision
 spends almost all its time in overhead, and large batches are memory-bound on ``[M, N, N]`` temporaries.
 This module is the SAME algorithm -- augmented Lagrangian, trust-region Newton (Steihaug-Toint CG on the
@@ -8,7 +8,7 @@ exact Hessian, the Gill-Murray-Wright modified Cholesky certifying that no negat
 line-search variant (modified Newton step, the batched ladder evaluated lazily), inexact inner solves, multiplier/penalty schedule, duplicate-start pruning, the smoothing continuation and
 the multi-start choice by the exact objective -- written as scalar loops over one instance and compiled
 by numba (``cache=True``: compiled once per machine, then loaded in ~1 s). It serves CPU tensors in
-float64 through :func:`learngame.experts.solver.solve_multistart`; ``tests/test_experts.py`` checks it
+float64 through :func:`learngame.experts.torch_backend.solver.solve_multistart`; ``tests/test_experts.py`` checks it
 against the torch solver (same objective values and derivatives to 1e-12, same solutions).
 
 The formulas mirror :mod:`learngame.experts.problems` line by line (which cites the paper and is checked
@@ -56,7 +56,7 @@ RELEVANCE_CODES = {"logistic": 0, "gaussian": 1, "hat": 2, "cauchy": 3}
 
 class Data(NamedTuple):
     """The per-instance arrays of ``M`` inner problems (instance ``q`` is row ``q`` of each field); fields a kind
-    does not use hold zeros. Built by :func:`learngame.experts.solver.numba_rows`."""
+    does not use hold zeros. Built by :func:`learngame.experts.torch_backend.solver.numba_rows`."""
 
     x0: np.ndarray
     """``[M, 2]`` the deciding player's position."""
@@ -780,7 +780,7 @@ def _al_outer_row(r, cvec, lm, lam_new, mu, omega, prev_viol, stall, gtol, feas,
 @njit(cache=True, error_model="numpy")
 def _iterate_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, prev_viol, stall, sp, out_iters,
                   out_conv, out_stall, out_active, Z):
-    """One line-search iteration of every active row (see ``learngame.experts.solver._iteration``)."""
+    """One line-search iteration of every active row (see ``learngame.experts.torch_backend.solver._iteration``)."""
     R, N = theta.shape
     gtol, feas, mu_max, step_cap = sp.gtol, sp.feas, sp.mu_max, sp.step_cap
     X, xh, grad, hess, step, ncv, Lm, Cw = Z.X, Z.xh, Z.grad, Z.hess, Z.step, Z.ncv, Z.Lm, Z.Cw
@@ -856,7 +856,7 @@ TR_ETA, TR_LOW, TR_HIGH, TR_MIN, TR_FMIN = TR  # spec.TR, as plain floats for nu
 @njit(cache=True, error_model="numpy")
 def _tr_iterate_rows(kind, risk, rid, inst, D, sm, pps, r2t, theta, lam, mu, omega, prev_viol, stall, radius, sp, n_it,
                      out_iters, out_conv, out_stall, out_active, Z):
-    """``n_it`` trust-region iterations of every active row (``learngame.experts.solver._tr_iteration``); a
+    """``n_it`` trust-region iterations of every active row (``learngame.experts.torch_backend.solver._tr_iteration``); a
     rejected step leaves the point and multipliers unchanged, so its derivatives are reused."""
     R, N = theta.shape
     gtol, feas, mu_max, delta_max, delta_reset, shrink = (sp.gtol, sp.feas, sp.mu_max, sp.tr_radius_max,
@@ -1011,7 +1011,7 @@ def derivs_rows(kind, risk, rid, D, sm, pps, r2, lam, mu, theta, out_L, out_grad
 
 @njit(cache=True, error_model="numpy")
 def multistart(kind, risk, rid, idx, D, starts, mask, lam0, mu0, sp, out):
-    """``learngame.experts.solver.solve_multistart`` for the instances ``idx`` (rows of ``D``): ``starts [M, K, N]``
+    """``learngame.experts.torch_backend.solver.solve_multistart`` for the instances ``idx`` (rows of ``D``): ``starts [M, K, N]``
     with ``mask [M, K]`` (absent starts), warm ``lam0 [M, N]`` / ``mu0 [M]`` for the first start (``mu0 <= 0``:
     cold; the other starts are always cold); the smoothing continuation (``sp.smoothing``, ``sp.pp_smoothing``),
     then per instance the best feasible start by the EXACT objective. Results go to ``out`` (:class:`MultiOut`,
