@@ -27,6 +27,8 @@ from learngame.data.records import load_dataset, load_episodes
 from learngame.infra.scale import Backend, ChunkFailedError, run_chunks
 from learngame.jobs.generate import generate, load_generate_config
 
+pytestmark = pytest.mark.xdist_group("ray")  # one worker runs them all: one local Ray cluster, not one per worker
+
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "generate.yaml"
 CHEAP = [
@@ -125,7 +127,7 @@ def test_driver_killed_mid_run_then_resume_gives_the_same_dataset(ray_backend, t
     cmd += [a for s in CHEAP + extra for a in ("--set", s)]
     proc = subprocess.Popen(cmd, env=env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 240  # generous: under pytest-xdist the other worker shares the cores
         while len(gen_mod.completed_chunks(out)) < 5 and time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.1)
         assert proc.poll() is None, proc.communicate()[1].decode()[-2000:]
