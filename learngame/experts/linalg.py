@@ -84,25 +84,12 @@ def modified_newton(grad: Tensor, hess: Tensor, rel_floor: float = 1e-8) -> tupl
             v = v - L[i][k] * y[k]
         y.append(v)
     z = [y[i] / d[i] for i in range(N)]
-    p: list[Tensor | None] = [None] * N
-    for i in reversed(range(N)):
-        v = z[i]
-        for k in range(i + 1, N):
-            v = v - L[k][i] * p[k]
-        p[i] = v
-    step = torch.stack(p, -1)
+    step = _back_substitute(L, z)
     # Negative curvature: k = most negative raw pivot; solve L^T s = e_k.
     cr = torch.stack(craw, -1)
     kmin = cr.argmin(-1)
     neg = cr.amin(-1) < -delta
-    e = [(kmin == i).to(grad.dtype) for i in range(N)]
-    s: list[Tensor | None] = [None] * N
-    for i in reversed(range(N)):
-        v = e[i]
-        for k in range(i + 1, N):
-            v = v - L[k][i] * s[k]
-        s[i] = v
-    sv = torch.stack(s, -1)
+    sv = _back_substitute(L, [(kmin == i).to(grad.dtype) for i in range(N)])
     curv = (sv.unsqueeze(-2) @ H @ sv.unsqueeze(-1)).squeeze(-1).squeeze(-1)
     nrm = torch.linalg.vector_norm(sv, dim=-1).clamp_min(1e-300)
     sv = sv / nrm.unsqueeze(-1)
@@ -110,6 +97,18 @@ def modified_newton(grad: Tensor, hess: Tensor, rel_floor: float = 1e-8) -> tupl
     use = neg & (curv < -delta * nrm * nrm)
     ncv = torch.where(use.unsqueeze(-1), downhill.unsqueeze(-1) * sv, torch.zeros_like(sv))
     return step, ncv
+
+
+def _back_substitute(L: list[list[Tensor | None]], rhs: list[Tensor]) -> Tensor:
+    """``x`` with ``L^T x = rhs`` for the unit lower-triangular ``L`` (row lists, batched entries), stacked ``[..., N]``."""
+    N = len(rhs)
+    x: list[Tensor | None] = [None] * N
+    for i in reversed(range(N)):
+        v = rhs[i]
+        for k in range(i + 1, N):
+            v = v - L[k][i] * x[k]
+        x[i] = v
+    return torch.stack(x, -1)
 
 
 def _to_boundary(p: Tensor, d: Tensor, delta: Tensor) -> Tensor:

@@ -26,9 +26,10 @@ from learngame.infra import progress
 from learngame.infra.progress import quiet_guard  # noqa: F401 - quiet_guard is re-exported
 from learngame.infra.progress import say as _say
 
-COMPILE_ESTIMATE_S = 240
-"""CPU seconds of the first compile, measured on a fresh clone (149 functions; 4 min 1 s of user CPU for the
-whole first ``reproduce-paper`` quickstart run, whose wall time was 13 min at load 7-11): the "~N" printed."""
+COMPILE_ESTIMATE_S = 120
+"""CPU seconds of the first compile: :func:`ensure_compiled` on an empty cache took 118 s of user CPU (123
+functions; 259 s before numba's callees stopped being specialised on literal arguments), measured on the 2-core
+development machine at load ~7; the "~N" printed."""
 BEAT_POLL_S = 1.0
 """How often the heartbeat thread looks at the clock."""
 
