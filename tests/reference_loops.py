@@ -1,7 +1,7 @@
 """Frozen copies of the four closed loops as they were before the rollout engine (commit 043b18d).
 
 ``learngame.simulate.simulate``, the old ``closed_loop`` of the distillation evaluation,
-``learngame.jobs.distill.rollout_relabel`` and ``learngame.jobs.generate.rollout_chunk`` now call
+``learngame.training.dagger.rollout_relabel`` and ``learngame.jobs.generate.rollout_chunk`` now call
 :func:`learngame.rollout.rollout`; ``tests/test_rollout.py`` plays the same games through these
 originals and through the engine and asserts bit-identical outputs. Do not edit (except imports).
 """
@@ -19,7 +19,8 @@ from learngame.game.info import evader_info, info_for, pursuer_info
 from learngame.policies.features import evader_features, policy_inputs, pursuer_features
 from learngame.rollout import max_steps
 from learngame.strategies.base import Strategy
-from learngame.jobs.distill import OTHER, policy_targets
+from learngame.game.info import OTHER
+from learngame.training.dagger import policy_targets
 
 RESERVED = ("obs", "info", "heading", "action")
 

@@ -16,25 +16,19 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from learngame.evaluation.distillation import evaluate_learned, expert_reference
 from learngame.evaluation.imitation import heading_error_deg, visited_states
 from learngame.game.scenario import sample_params
 from learngame.infra.config import ConfigError
-from learngame.jobs.distill import (
-    Aggregate,
-    angular_loss,
-    cosine_loss,
-    distill,
-    evaluate_learned,
-    expert_reference,
-    load_distill_config,
-    rollout_relabel,
-)
+from learngame.jobs.distill import distill, load_distill_config
 from learngame.policies.checkpoint import load_policy, read_header
 from learngame.policies.features import PURSUER_FEATURES, feature_dim
 from learngame.policies.mlp import HeadingPolicy, PolicyConfig, PolicyStrategy
 from learngame.policies.schedules import BetaScheduleConfig, ConstantBeta, ExponentialBeta, LinearBeta
 from learngame.simulate import simulate
 from learngame.strategies.base import Flee, PurePursuit, Strategy
+from learngame.training.dagger import Aggregate, rollout_relabel
+from learngame.training.losses import angular_loss, cosine_loss
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs" / "distill"
@@ -208,8 +202,8 @@ def _imitation(cfg, n: int, seed: int, learned: dict):
 
 def test_expert_reference_is_the_expert_closed_loop():
     """The harness's recorded expert decisions are the states and commands of simulate's games (same scenarios)."""
+    from learngame.evaluation.distillation import eval_suite
     from learngame.evaluation.suite import build_scenarios
-    from learngame.jobs.distill import eval_suite
 
     cfg = load_distill_config(TINY)
     ref = expert_reference(cfg, 10, 8)
@@ -234,8 +228,8 @@ def test_paired_evaluation_truth():
     assert bad["learned_capture"] == 0 and not bad["accept_all"]
     assert bad["capture_diff"] == pytest.approx(-same["expert_capture"] / 12) and bad["capture_diff_hi"] < 0
     # Agreement counted independently from simulate's games on the same scenarios.
+    from learngame.evaluation.distillation import eval_suite
     from learngame.evaluation.suite import build_scenarios
-    from learngame.jobs.distill import eval_suite
 
     params = build_scenarios(eval_suite(cfg, 12, 6, {})).params
     traj = simulate(params, Reversed(), Flee(), record_lookahead=False)
@@ -473,7 +467,7 @@ def test_los_policy_distills_from_a_generated_dataset(tmp_path):
 
 
 def test_previous_actions_in_any_record_order():
-    from learngame.jobs.distill import previous_actions
+    from learngame.training.samples import previous_actions
 
     ep = torch.tensor([0, 0, 0, 1, 1, 2])
     st = torch.tensor([0, 1, 2, 0, 1, 0])

@@ -14,9 +14,8 @@ import torch
 
 from learngame.game.info import evader_info, pursuer_info
 from learngame.infra.config import ConfigError
-from learngame.infra.resources import resolve_checkpoint
 from learngame.policies import load_policy
-from learngame.policies.checkpoint import CheckpointError
+from learngame.policies.checkpoint import CheckpointError, resolve_checkpoint
 from learngame.policies.export import (
     EXTRA_FILE,
     ExportError,

@@ -247,7 +247,8 @@ def test_true_rho_distributions():
 def test_evaluation_suite_has_the_margin_matched_expert_at_every_Q():
     """--evaluate plays the expert with the trained player's clearance margin (the matched baseline) next to
     the plain expert, at every Q, and compares every checkpoint with both."""
-    from learngame.jobs.finetune import eval_suite, resolve
+    from learngame.evaluation.acceptance import eval_suite
+    from learngame.jobs.finetune import resolve
 
     cfg = resolve(load_finetune_config(ROOT / "configs" / "finetune" / "pursuer.yaml"))
     suite = eval_suite(cfg, {"start": "checkpoints/pursuer_risk_dagger.pt", "tuned": "checkpoints/pursuer_risk_finetuned.pt"},
@@ -346,13 +347,13 @@ def test_cli_finetune_and_evaluate(tiny_runs, tmp_path, capsys):
 
 
 def test_cli_finetune_progress_flags_reach_the_evaluation(tiny_runs, monkeypatch):
-    import learngame.jobs.finetune as ft
+    import learngame.evaluation.acceptance as acc
     from learngame.cli import main
 
     ckpt, _ = tiny_runs
     seen = []
-    real = ft.evaluate_checkpoints
-    monkeypatch.setattr(ft, "evaluate_checkpoints", lambda cfg, ck, progress=False: seen.append(progress)
+    real = acc.evaluate_checkpoints
+    monkeypatch.setattr(acc, "evaluate_checkpoints", lambda cfg, ck, progress=False: seen.append(progress)
                         or real(cfg, ck, progress=progress))
     for flag in ("--progress", "--no-progress"):
         assert main(["finetune", "--config", str(TINY), "--evaluate", f"start={ckpt}", flag]) == 0

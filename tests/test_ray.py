@@ -153,9 +153,10 @@ def test_run_chunks_keeps_order_and_names_a_failing_chunk(ray_backend):
 
 
 def test_distill_relabelling_on_ray_equals_local(ray_backend):
-    from learngame.jobs.distill import collect, load_distill_config
+    from learngame.jobs.distill import load_distill_config
     from learngame.policies.features import policy_input_dim
     from learngame.policies.mlp import HeadingPolicy, PolicyStrategy
+    from learngame.training.dagger import collect
 
     cfg = load_distill_config(ROOT / "configs" / "distill" / "tiny.yaml", ["rollout_batch=4", "progress=false"])
     torch.manual_seed(3)

@@ -15,13 +15,13 @@ from learngame.game.config import DistributionConfig, ScenarioConfig
 from learngame.game.events import Outcome
 from learngame.game.info import PURSUER_KEYS
 from learngame.game.scenario import sample_params
-from learngame.jobs.distill import rollout_relabel
 from learngame.policies.features import policy_input_dim
 from learngame.policies.mlp import HeadingPolicy, PolicyConfig, PolicyStrategy
 from learngame.rollout import ExpertMixture, Latency, Record, RowSplit, rollout
 from learngame.simulate import simulate
 from learngame.strategies.base import Flee, PurePursuit, Strategy
 from learngame.strategies.registry import make_strategy
+from learngame.training.dagger import rollout_relabel
 
 TINY_RHC = {"N": 4, "n_starts": 1, "max_sweeps": 3, "max_iter": 12}
 """A cheap RHC expert: still a warm-started, per-row stateful planner, which is what the tests need."""

@@ -55,11 +55,12 @@ def _fresh_run_path(name: str, root: str | Path = "runs") -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
+    from learngame.evaluation.distillation import evaluate_checkpoints
     from learngame.evaluation.imitation import markdown_table
     from learngame.evaluation.report import rate_lines
     from learngame.infra.runs import claim_from_args
     from learngame.infra.scale import backend_from_args
-    from learngame.jobs.distill import distill, evaluate_checkpoints, load_distill_config
+    from learngame.jobs.distill import distill, load_distill_config
 
     cfg = load_distill_config(args.config, args.overrides)
     backend = backend_from_args(args)
@@ -73,10 +74,10 @@ def run(args: argparse.Namespace) -> int:
         lines = rate_lines(res)
         if out is not None:
             from learngame.evaluation.report import write_run
-            from learngame.infra.fsutil import write_text_atomic
+            from learngame.infra.fsutil import write_json_atomic, write_text_atomic
 
             write_run(res, out)
-            write_text_atomic(Path(out, "imitation.json"), json.dumps(results, indent=2, default=str) + "\n")
+            write_json_atomic(Path(out, "imitation.json"), results, default=str)
             write_text_atomic(Path(out, "imitation.md"), markdown_table(results) + "\n")
         if args.json:
             print(json.dumps({"imitation": results, "metrics": res.metrics, "seed": res.config.seed,

@@ -54,7 +54,7 @@ def parity(checkpoint: str, program, n: int = 256, seed: int = 20261) -> float:
 
 def run(args: argparse.Namespace) -> int:
     from learngame.infra.config import ConfigError
-    from learngame.infra.resources import resolve_checkpoint
+    from learngame.policies.checkpoint import resolve_checkpoint
     from learngame.policies.export import SUFFIXES, export_policy, file_sha256, load_exported
 
     src = resolve_checkpoint(args.checkpoint)

@@ -30,7 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from learngame.commands.distill import named_paths
-    from learngame.jobs.finetune import evaluate_checkpoints, evaluation_markdown, finetune, load_finetune_config
+    from learngame.evaluation.acceptance import evaluate_checkpoints, evaluation_markdown
+    from learngame.jobs.finetune import finetune, load_finetune_config
 
     cfg = load_finetune_config(args.config, args.overrides)
     from learngame.infra.progress import resolve_progress

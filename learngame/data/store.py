@@ -36,7 +36,7 @@ from typing import Any
 from tensordict import TensorDict
 
 from learngame.infra.digest import file_sha256
-from learngame.infra.fsutil import fsync_dir, sync_tree, with_path, write_all, write_text_atomic
+from learngame.infra.fsutil import fsync_dir, sync_tree, with_path, write_all, write_json_atomic
 
 try:  # POSIX advisory locks; released by the kernel when the holder dies
     import fcntl
@@ -288,7 +288,7 @@ def write_chunk(root: Path, i: int, parts: dict[str, TensorDict], meta: dict[str
         for name, td in parts.items():
             _write_td(td, tmp / name)
         meta = dict(meta, files=_seal_tree(tmp))
-        write_text_atomic(tmp / MARKER, json.dumps(meta, indent=2) + "\n")  # the completion marker: last
+        write_json_atomic(tmp / MARKER, meta)  # the completion marker: last
         if final.exists():  # a damaged chunk being redone
             shutil.rmtree(final)
         os.rename(tmp, final)

@@ -23,11 +23,13 @@ import yaml
 
 from learngame.evaluation.shield_report import ShieldConfig
 from learngame.evaluation.shield_report import validate as validate_shield
-from learngame.game.config import CARTESIAN, POLAR, DistributionConfig, ScenarioConfig, validate_Q
+from learngame.game.config import CARTESIAN, POLAR, DistributionConfig, ScenarioConfig, StrategySpec, validate_Q
 from learngame.game.info import PLAYERS
 from learngame.game.uncertainty import TrueRhoConfig
 from learngame.infra.config import ConfigError, load_config
 from learngame.infra.resources import data_dir
+from learngame.policies.checkpoint import CHECKPOINT
+from learngame.policies.checkpoint import resolve_checkpoint as checkpoint_file
 
 INFORMED = "informed:"
 SHIELDED = "shielded:"
@@ -39,7 +41,9 @@ CONFIG_DIR = data_dir("configs") / "eval"
 
 @dataclass
 class EntryConfig:
-    """One strategy of a player in the suite."""
+    """One strategy of a player in the suite: a :class:`~learngame.game.config.StrategySpec` (``strategy``,
+    ``settings``; :attr:`spec`, :meth:`of`) with a label and, for the pursuer, the risk overrides. The label comes
+    first so that ``EntryConfig("P_r", "rhc")`` reads as it did; the spec's two fields keep their YAML keys."""
 
     name: str | None = None
     """Label in tables and figures (unique per player); default: derived from the spec and its overrides."""
@@ -53,6 +57,16 @@ class EntryConfig:
     parameters; a matrix needs ``uncertainty``). ``None``: the scenario's own Q."""
     uncertainty: list[str] | None = None
     """Pursuer only: the parameters he treats as uncertain, replacing the scenario's model (with ``Q``)."""
+
+    @classmethod
+    def of(cls, name: str | None, spec: StrategySpec, **kw: Any) -> EntryConfig:
+        """The entry ``name`` playing ``spec`` (its settings copied), with ``kw`` (``Q``, ``uncertainty``)."""
+        return cls(name, spec.strategy, dict(spec.settings), **kw)
+
+    @property
+    def spec(self) -> StrategySpec:
+        """The strategy and its settings as the one shape every config uses."""
+        return StrategySpec(self.strategy, dict(self.settings))
 
     @property
     def informed(self) -> bool:
@@ -410,21 +424,16 @@ def resolve_suite_path(path: str | Path | None) -> Path:
 
 
 def resolve_checkpoint(spec: str, base: Path | None) -> str:
-    """``checkpoint:PATH`` with a relative PATH found from the current folder, else from the suite file's folder
-    or one of its parents (so ``checkpoint:checkpoints/x.pt`` works from anywhere in the repository); also
-    behind ``shielded:``."""
+    """A strategy spec with its checkpoint file resolved (:func:`learngame.policies.checkpoint.resolve_checkpoint`:
+    a relative PATH is found from the current folder, else from the suite file's folder or one of its parents,
+    so ``checkpoint:checkpoints/x.pt`` works from anywhere in the repository); also behind ``shielded:``. Other
+    specs, and a checkpoint not found, are returned as given."""
     if spec.startswith(SHIELDED):
         return SHIELDED + resolve_checkpoint(spec[len(SHIELDED):], base)
-    if not spec.startswith("checkpoint:"):
+    if not spec.startswith(CHECKPOINT):
         return spec
-    raw = Path(spec.split(":", 1)[1])
-    if raw.is_absolute() or raw.exists() or base is None:
-        return spec
-    for folder in (base, *base.parents):
-        cand = folder / raw
-        if cand.exists():
-            return f"checkpoint:{cand}"
-    return spec
+    path = checkpoint_file(spec, base)
+    return f"{CHECKPOINT}{path}" if path.exists() else spec
 
 
 def sampled_suite(

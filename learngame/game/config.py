@@ -163,9 +163,10 @@ class ScenarioConfig:
 class StrategySpec:
     """A strategy plus its settings: the one shape in which every config names a player's strategy.
 
-    ``GameConfig.pursuer``, a distillation's ``expert`` / ``opponent``, a fine-tuning side, the acceptance
-    ``opponent`` / ``expert`` and every evaluation entry are this (or extend it). In YAML either a mapping
-    ``{strategy: rhc, settings: {N: 5}}`` or just the spec string ``rhc``.
+    ``GameConfig.pursuer`` / ``evader`` and a distillation's ``expert`` / ``opponent`` are this; a fine-tuning side
+    extends it (``SideConfig``: plus ``gradient``); an evaluation entry (``EntryConfig.spec`` / ``EntryConfig.of``)
+    and the acceptance block (``opponent_spec`` / ``expert_spec``, over their flat YAML keys) hand it out. In YAML
+    either a mapping ``{strategy: rhc, settings: {N: 5}}`` or just the spec string ``rhc``.
     """
 
     strategy: str = "pure_pursuit"

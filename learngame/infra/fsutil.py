@@ -13,12 +13,14 @@
 
 from __future__ import annotations
 
+import json
 import os
 import secrets
 import socket
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 TMP_SUFFIX = ".tmp"
 LEGACY_TMP_AGE_S = 3600.0
@@ -199,6 +201,12 @@ def write_bytes_atomic(path: str | os.PathLike, data: bytes | memoryview, mode: 
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     """:func:`write_bytes_atomic` of UTF-8 ``text``."""
     return write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def write_json_atomic(path: str | os.PathLike, obj: object, **dumps: Any) -> Path:
+    """``obj`` as indented JSON (plus a newline) through :func:`write_text_atomic`: the one JSON writer of run
+    directories, manifests and chunk markers. ``dumps``: extra ``json.dumps`` arguments (``default=str``)."""
+    return write_text_atomic(path, json.dumps(obj, indent=2, **dumps) + "\n")
 
 
 def torch_save_atomic(obj: object, path: str | os.PathLike) -> Path:

@@ -71,8 +71,3 @@ def resolve(kind: str, name_or_path: str | Path) -> Path:
 def resolve_config(name_or_path: str | Path) -> Path:
     """``--config`` value -> file: a path, or a shipped config's name (``paper/DOC_colli``)."""
     return resolve("configs", name_or_path)
-
-
-def resolve_checkpoint(name_or_path: str | Path) -> Path:
-    """``checkpoint:`` value -> file: a path (checkpoint or exported program) or a shipped checkpoint's name."""
-    return resolve("checkpoints", name_or_path)

@@ -36,7 +36,7 @@ from typing import Any
 import yaml
 
 from learngame.infra.config import ConfigError
-from learngame.infra.fsutil import torch_save_atomic, with_path, write_text_atomic
+from learngame.infra.fsutil import torch_save_atomic, with_path, write_json_atomic, write_text_atomic
 
 VERSIONED_PACKAGES = ("torch", "torchrl", "tensordict", "gymnasium", "numpy", "learngame")
 
@@ -218,9 +218,7 @@ class RunDir:
 
     def write_json(self, name: str, obj: Any) -> Path:
         """Write ``obj`` as indented JSON to ``<run dir>/name``."""
-        p = self.path(name)
-        write_text_atomic(p, json.dumps(_jsonable(obj), indent=2) + "\n")
-        return p
+        return write_json_atomic(self.path(name), _jsonable(obj))
 
     def write_metrics(self, rows: Sequence[Mapping[str, Any]], name: str = "metrics") -> tuple[Path, Path]:
         """Write a list of flat rows as ``name.csv`` and ``name.json`` (a JSON list); returns both paths.

@@ -12,11 +12,13 @@ Everything the run does is in :class:`DistillConfig` and this file reads top to 
    otherwise" (per step and episode) against the opponent; relabel EVERY visited state with the
    batched expert; aggregate (capped by ``dagger.max_samples`` / ``dagger.window_rounds``); refit.
 4. After every round, closed-loop paired evaluation on held-out scenarios of the same distribution, played
-   by the evaluation harness (:func:`eval_suite`, :mod:`learngame.evaluation.imitation`): outcome agreement,
+   by the evaluation harness (:mod:`learngame.evaluation.distillation`): outcome agreement,
    capture-time difference, heading error on expert-visited states, paired differences with intervals.
 
-The loss object (:class:`~learngame.training.losses.BCLoss`), the fit / early-stopping loop, the curve
-plots and the run bookkeeping come from :mod:`learngame.training`; this file is the recipe.
+The library does the rest: :mod:`learngame.training.dagger` (rollouts, relabelling, the aggregate),
+:mod:`learngame.training.samples` (stored datasets in and out), :mod:`learngame.training.fit` (the fit /
+early-stopping loop), :class:`~learngame.training.losses.BCLoss`, :mod:`learngame.training.bookkeeping` (the run
+directory, resume state) and :mod:`learngame.evaluation.distillation` (the held-out games); this file is the recipe.
 
 The run directory holds ``config.yaml`` (resolved), ``meta.json``, ``metrics.csv`` (one row per epoch),
 ``rounds.csv`` (one row per round, closed-loop metrics), ``learning_curves.png``, ``closed_loop.png``
@@ -37,45 +39,22 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import torch
-from tensordict import TensorDict
 from torch import Tensor
 
 from learngame.evaluation import imitation
-from learngame.evaluation.config import ComparisonConfig, EntryConfig, EvalSuiteConfig, sampled_suite
+from learngame.evaluation.distillation import evaluate_learned, expert_reference
 from learngame.game.config import DistributionConfig, ScenarioConfig, StrategySpec
-from learngame.game.info import OTHER, PLAYERS
-from learngame.game.scenario import dtype_of, sample_params
+from learngame.game.info import PLAYERS
 from learngame.infra.config import ConfigError, load_config, to_dict
 from learngame.infra.runs import seed_everything
-from learngame.policies.features import (
-    mirror_signs,
-    policy_frame,
-    policy_input_dim,
-    policy_input_names,
-    policy_inputs,
-    to_frame,
-)
+from learngame.policies.features import policy_input_dim
 from learngame.policies.mlp import HeadingPolicy, PolicyConfig, PolicyStrategy, normalization_stats
 from learngame.policies.schedules import BetaScheduleConfig
-from learngame.rollout import ExpertMixture, Record, rollout
-from learngame.strategies.base import Strategy
-from learngame.strategies.registry import make_strategy
-from learngame.training import (
-    HEADING_LOSSES,
-    BCLoss,
-    OptimSettings,
-    Panel,
-    TrainingRun,
-    angular_loss,  # noqa: F401 - part of this module's API (tests, notebooks)
-    cosine_loss,  # noqa: F401
-    evaluate_split,
-    expert_source_digest,
-    make_logger,
-    plot_curves,
-    validate_logger,
-)
+from learngame.training import HEADING_LOSSES, BCLoss, OptimSettings, Panel, TrainingRun, evaluate_split, plot_curves
+from learngame.training.bookkeeping import RunSettings, expert_source_digest, make_logger, restore_rng, rng_state
+from learngame.training.dagger import Aggregate, collect
 from learngame.training.fit import at_least, fit
+from learngame.training.samples import dataset_samples, mirrored, save_samples
 
 # ======================================================================================================
 # Settings
@@ -126,11 +105,11 @@ class EvalConfig:
 
 
 @dataclass
-class DistillConfig:
-    """One distillation run: which player, from which expert, against which opponent, and how."""
+class DistillConfig(RunSettings):
+    """One distillation run: which player, from which expert, against which opponent, and how (the run's name,
+    seed, device, dtype, logger, plots and progress: :class:`~learngame.training.bookkeeping.RunSettings`)."""
 
     name: str = "distill"
-    """Run name (the run folder is ``runs/<name>-<timestamp>`` unless ``--out`` is given)."""
     player: str = "pursuer"
     """The player whose policy is trained: ``pursuer`` or ``evader``."""
     expert: StrategySpec = field(default_factory=lambda: StrategySpec("rhc"))
@@ -180,35 +159,18 @@ class DistillConfig:
     """DAgger rounds."""
     eval: EvalConfig = field(default_factory=EvalConfig)
     """Closed-loop evaluation."""
-    seed: int = 0
-    """Seed of every random draw (scenarios, splits, mixture, initialisation, minibatches)."""
-    device: str = "cpu"
-    """Torch device of the simulation and the training."""
-    dtype: str = "float64"
-    """Simulation dtype (the network trains in float32)."""
-    logger: str = "csv"
-    """Scalar logger through torchrl's interface: csv (``<run>/logs``), tensorboard (``<run>/tensorboard``), mlflow, wandb or none
-    (:func:`learngame.training.bookkeeping.make_logger`)."""
-    tensorboard: bool = False
-    """Legacy switch: ``true`` selects ``logger: tensorboard``."""
-    plots: bool = True
-    """Write the learning-curve figures."""
     save_dataset: bool = True
     """Write the aggregated, relabelled dataset (``dataset.pt``: obs, target, episode, round, val) after every
     round, so the expensive expert labels can be reused (``dataset: <run dir>/dataset.pt``)."""
-    progress: bool = False
-    """Show progress bars while rolling out."""
 
     def validate(self) -> None:
         if self.player not in PLAYERS:
             raise ConfigError(f"player: must be 'pursuer' or 'evader', got {self.player!r}")
-        validate_logger(self.logger)
-        if self.loss not in LOSSES:
-            raise ConfigError(f"loss: unknown {self.loss!r}; choose from {sorted(LOSSES)}")
+        self.validate_run()
+        if self.loss not in HEADING_LOSSES:
+            raise ConfigError(f"loss: unknown {self.loss!r}; choose from {sorted(HEADING_LOSSES)}")
         if self.lr_schedule not in ("constant", "cosine", "step"):
             raise ConfigError(f"lr_schedule: must be constant, cosine or step, got {self.lr_schedule!r}")
-        if self.dtype not in ("float32", "float64"):
-            raise ConfigError(f"dtype: must be float32 or float64, got {self.dtype!r}")
         at_least(self.bc_episodes, 2, "bc_episodes")
         at_least(self.rollout_batch, 1, "rollout_batch")
         at_least(self.batch_size, 1, "batch_size")
@@ -233,295 +195,14 @@ class DistillConfig:
         self.eval.validate("eval")
 
 
-
 def load_distill_config(path: str | Path | None, overrides: list[str] | None = None) -> DistillConfig:
     """:class:`DistillConfig` from YAML (``inherit:`` supported) plus ``key=value`` overrides."""
     return load_config(DistillConfig, path, overrides)
 
 
 # ======================================================================================================
-# Data: closed-loop rollouts with expert relabelling
+# The recipe
 # ======================================================================================================
-
-
-def build_strategies(cfg: DistillConfig) -> tuple[Strategy, Strategy]:
-    """Fresh (expert, opponent) instances (fresh = no warm-start memory from earlier rollouts)."""
-    expert = make_strategy(cfg.player, cfg.expert.strategy, cfg.expert.settings, cfg.scenario, cfg.device)
-    other = OTHER[cfg.player]
-    opponent = make_strategy(other, cfg.opponent.strategy, cfg.opponent.settings, cfg.scenario, cfg.device)
-    return expert, opponent
-
-
-def unit(x: Tensor) -> Tensor:
-    return x / torch.linalg.vector_norm(x, dim=-1, keepdim=True).clamp_min(1e-12)
-
-
-@torch.no_grad()
-def rollout_relabel(
-    params: TensorDict,
-    player: str,
-    expert: Strategy,
-    opponent: Strategy,
-    learner: Strategy | None = None,
-    beta: float = 1.0,
-    generator: torch.Generator | None = None,
-    mode: str = "discrete",
-    kind: str = "world",
-    memory: bool = False,
-) -> tuple[TensorDict, Tensor]:
-    """Play ``B`` episodes of the mixture policy against ``opponent``; label every visited state.
-
-    At each step the trained player's information set goes to the expert (always: it is the label) and,
-    when ``learner`` is given, to the learner; the expert's command is executed with probability
-    ``beta`` per row (DAgger's mixture ``beta pi* + (1 - beta) pi_hat``), the learner's otherwise.
-    The expert is reset at the start, so its warm starts follow the visited states. Only the rows still
-    running are handed to the strategies (see :func:`learngame.rollout.rollout`).
-
-    With ``memory`` the samples also hold the player's previous EXECUTED command (the mixture's, not the
-    expert's plan), and a learner with memory is handed that same command (:meth:`PolicyStrategy.act_given`).
-
-    Returns ``(samples [M], outcome [B])``: ``samples`` holds ``obs`` (the policy's input, float32),
-    ``target`` (unit expert heading in the policy's frame, :func:`policy_targets`, float32), ``row``
-    (episode row) and ``step`` of every running step.
-    """
-    mixture = ExpertMixture(expert, learner, beta, generator)
-    pursuer, evader = (mixture, opponent) if player == "pursuer" else (opponent, mixture)
-    keep = Record(info=(player,), outputs=(player,), prev_action=(player,) if memory else ())
-    res = rollout(params, pursuer, evader, mode=mode, record=keep)
-    dec = res.decisions  # step-major
-    info = dec[player, "info"]
-    samples = TensorDict(
-        {"obs": policy_inputs(player, info, kind, dec[player, "prev_action"] if memory else None).float(),
-         "target": policy_targets(player, info, dec[player, "out", "expert_action"], kind),
-         "row": dec["row"], "step": dec["step"]},
-        batch_size=dec.batch_size,
-    )
-    return samples, res.outcome
-
-
-def policy_targets(player: str, info: TensorDict, action: Tensor, kind: str) -> Tensor:
-    """The expert's unit heading in the frame a ``kind`` policy predicts in (world axes or line of sight)."""
-    h = unit(action)
-    frame = policy_frame(player, info, kind)
-    return (h if frame is None else to_frame(h, frame.to(h))).float()
-
-
-class Aggregate:
-    """The aggregated DAgger dataset: samples with their episode id, round and split flag.
-
-    Episodes are assigned to validation with probability ``val_fraction`` when they are added, so a
-    split never cuts an episode. ``max_samples`` / ``window_rounds`` drop the oldest data.
-    """
-
-    def __init__(self, val_fraction: float, generator: torch.Generator) -> None:
-        self.val_fraction = val_fraction
-        self.generator = generator
-        self.data: TensorDict | None = None
-        self.episodes = 0
-
-    def add(self, samples: TensorDict, n_episodes: int, round_idx: int) -> None:
-        is_val = torch.rand(n_episodes, generator=self.generator) < self.val_fraction
-        if n_episodes >= 2:  # never leave a split empty
-            is_val[0], is_val[1] = False, True
-        rows = samples["row"].cpu()
-        samples = samples.clone()
-        samples["episode"] = rows + self.episodes
-        samples["round"] = torch.full_like(rows, round_idx)
-        samples["val"] = is_val[rows].to(samples["obs"].device)
-        self.episodes += n_episodes
-        self.data = samples if self.data is None else torch.cat([self.data, samples])
-
-    def trim(self, max_samples: int | None, window_rounds: int | None, current_round: int) -> None:
-        assert self.data is not None
-        if window_rounds is not None:
-            self.data = self.data[self.data["round"] > current_round - window_rounds]
-        if max_samples is not None and self.data.batch_size[0] > max_samples:
-            self.data = self.data[-max_samples:]
-
-    def split(self) -> tuple[TensorDict, TensorDict]:
-        assert self.data is not None
-        val = self.data["val"]
-        return self.data[~val], self.data[val]
-
-
-
-# ======================================================================================================
-# Training: the loss object, fit loop, schedules and early stopping live in learngame.training
-# ======================================================================================================
-
-LOSSES = HEADING_LOSSES
-
-
-# ======================================================================================================
-# The run
-# ======================================================================================================
-
-
-def _sample(cfg: DistillConfig, n: int, generator: torch.Generator) -> TensorDict:
-    return sample_params(cfg.distribution, cfg.scenario, n, generator, cfg.device, dtype_of(cfg.dtype))
-
-
-def relabel_batch(
-    cfg: DistillConfig, round_seed: int, learner: Strategy | None, beta: float, batch: tuple[int, int]
-) -> tuple[TensorDict, Tensor]:
-    """Batch ``j`` of ``n`` relabelled episodes (``batch = (j, n)``), fixed by ``(round_seed, j)`` alone.
-
-    Its scenarios, the mixture's coin flips and torch's global RNG (inside ``fork_rng``) are seeded from
-    :func:`learngame.data.seeds.chunk_seed` of ``(round_seed, j)``, with fresh expert instances, so any process
-    (this one or a Ray worker) returns the same samples. The one function every backend calls per batch.
-    """
-    from learngame.data.seeds import chunk_seed
-
-    j, n = batch
-    seed = chunk_seed(round_seed, j)
-    gen = torch.Generator().manual_seed(seed)
-    with torch.random.fork_rng(devices=[torch.device(cfg.device).index or 0] if "cuda" in cfg.device else []):
-        torch.manual_seed(seed)
-        params = _sample(cfg, n, gen)
-        expert, opponent = build_strategies(cfg)
-        return rollout_relabel(
-            params, cfg.player, expert, opponent, learner, beta, gen, cfg.scenario.event_mode,
-            cfg.policy.features, cfg.policy.memory,
-        )
-
-
-def collect(
-    cfg: DistillConfig,
-    n_episodes: int,
-    generator: torch.Generator,
-    learner: Strategy | None = None,
-    beta: float = 1.0,
-    backend: Any = None,
-) -> tuple[TensorDict, dict[str, int]]:
-    """``n_episodes`` relabelled episodes in batches of ``rollout_batch`` (fresh expert instances).
-
-    One number drawn from ``generator`` seeds the round; batch ``j`` depends on it and ``j`` alone
-    (:func:`relabel_batch`), so ``backend`` (:class:`learngame.infra.scale.Backend`: local, or one Ray task per
-    batch) changes where the batches run, never the samples.
-    """
-    from functools import partial
-
-    from learngame.infra.scale import run_chunks
-
-    round_seed = int(torch.randint(0, 2**62, (1,), generator=generator))
-    batches = [(j, min(cfg.rollout_batch, n_episodes - s)) for j, s in enumerate(range(0, n_episodes, cfg.rollout_batch))]
-    bar = None
-    if cfg.progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(batches), desc=f"rollouts beta={beta:.2f}", unit="batch")
-    try:
-        results = run_chunks(partial(relabel_batch, cfg, round_seed, learner, beta), batches, backend,
-                             on_result=(lambda *_: bar.update(1)) if bar is not None else None,
-                             label=lambda b: f"relabel batch {b[0]} (beta={beta:.2f})")
-    finally:
-        if bar is not None:
-            bar.close()
-    chunks, outcomes = [], []
-    done = 0
-    for (_, b), (samples, outcome) in zip(batches, results):
-        samples["row"] = samples["row"] + done
-        chunks.append(samples)
-        outcomes.append(outcome)
-        done += b
-    outcome = torch.cat(outcomes)
-    from learngame.evaluation.metrics import outcome_counts
-
-    return torch.cat(chunks), outcome_counts(outcome)
-
-
-SAMPLE_KEYS = ("obs", "target", "episode", "round", "val", "step")
-
-
-def save_samples(path: Path, data: TensorDict, cfg: DistillConfig) -> Path:
-    """Write relabelled samples as plain tensors plus the player/expert they belong to (atomic; a full disk is
-    an ``OSError`` naming the file and leaves no temporary file)."""
-    from learngame.infra.fsutil import torch_save_atomic
-
-    blob = {k: data[k].cpu() for k in SAMPLE_KEYS}
-    blob["meta"] = {"format": "learngame-distill-samples", "player": cfg.player, "expert": to_dict(cfg.expert),
-                    "feature_names": list(_input_names(cfg))}
-    return torch_save_atomic(blob, path)
-
-
-def _input_names(cfg: DistillConfig) -> tuple[str, ...]:
-    return policy_input_names(cfg.player, cfg.policy.features, cfg.policy.memory)
-
-
-def previous_actions(action: Tensor, episode: Tensor, step: Tensor) -> Tensor:
-    """Each record's previous command in the same episode (NaN at its first decision); any record order."""
-    order = torch.argsort(episode * (int(step.max()) + 2) + step)
-    a, ep, st = action[order], episode[order], step[order]
-    prev = torch.full_like(a, torch.nan)
-    cont = (ep[1:] == ep[:-1]) & (st[1:] == st[:-1] + 1)
-    prev[1:] = torch.where(cont.unsqueeze(-1), a[:-1], prev[1:])
-    out = torch.empty_like(prev)
-    out[order] = prev
-    return out
-
-
-def _saved_samples(cfg: DistillConfig, path: Path) -> tuple[TensorDict, int, dict[str, int]]:
-    try:
-        blob = torch.load(path, map_location=cfg.device, weights_only=True)
-    except Exception as e:  # truncated, corrupt or pickled: one clear line, never a partial load
-        raise ConfigError(f"dataset: cannot read {path} ({e.__class__.__name__}: {str(e).splitlines()[0][:120]})") from None
-    meta = blob.get("meta", {}) if isinstance(blob, dict) else {}
-    if meta.get("format") != "learngame-distill-samples":
-        raise ConfigError(f"dataset: {path} is neither a generated dataset folder nor a distill dataset.pt")
-    want = {"player": cfg.player, "expert": to_dict(cfg.expert),
-            "feature_names": list(_input_names(cfg))}
-    for k, v in want.items():
-        if meta.get(k) != v:
-            raise ConfigError(f"dataset: {path} holds {k}={meta.get(k)}, the config needs {v}")
-    episode_ids, row = torch.unique(blob["episode"], return_inverse=True)
-    samples = TensorDict({"obs": blob["obs"], "target": blob["target"], "row": row, "step": blob["step"]},
-                         batch_size=[row.numel()])
-    return samples, int(episode_ids.numel()), {}
-
-
-def dataset_samples(cfg: DistillConfig, allow_partial: bool = False) -> tuple[TensorDict, int, dict[str, int]]:
-    """The BC round's samples from a generated expert dataset (a ``learngame generate`` folder) or from a
-    previous run's ``dataset.pt``: ``(samples, n_episodes, outcome counts)``. A generated dataset with chunks
-    missing (or marked incomplete) is refused unless ``allow_partial``."""
-    from learngame.data.records import load_dataset, load_episodes, read_manifest
-    from learngame.evaluation.metrics import outcome_counts
-
-    path = Path(cfg.dataset)  # type: ignore[arg-type]
-    if path.is_file():
-        return _saved_samples(cfg, path)
-    manifest = read_manifest(path)
-    if list(manifest[f"{cfg.player}_features"]) != list(policy_input_names(cfg.player)):
-        raise ConfigError(f"dataset: {path} was generated with other {cfg.player} features than this learngame's")
-    used = manifest["config"].get("game", {}).get(cfg.player, {})
-    want = {"strategy": cfg.expert.strategy, "settings": dict(cfg.expert.settings)}
-    if used and (used.get("strategy"), dict(used.get("settings") or {})) != (want["strategy"], want["settings"]):
-        raise ConfigError(f"dataset: {path} holds a {cfg.player} expert {used}, the config's expert is {want}")
-    steps = load_dataset(path, require_complete=not allow_partial, device=cfg.device)
-    episode_ids, row = torch.unique(steps["episode"], return_inverse=True)
-    kind = cfg.policy.features
-    info = steps[(cfg.player, "info")]
-    # world features are stored as they were computed; other kinds are computed from the stored info sets
-    if kind == "world" and not cfg.policy.memory:
-        obs = steps[(cfg.player, "obs")].float()
-    else:
-        prev = previous_actions(steps[(cfg.player, "action")], steps["episode"], steps["step"]) if cfg.policy.memory else None
-        obs = policy_inputs(cfg.player, info, kind, prev).float()
-    samples = TensorDict(
-        {"obs": obs, "target": policy_targets(cfg.player, info, steps[(cfg.player, "heading")], kind),
-         "row": row, "step": steps["step"]},
-        batch_size=steps.batch_size,
-    )
-    return samples, int(episode_ids.numel()), outcome_counts(load_episodes(path, require_complete=not allow_partial)["outcome"])
-
-
-def mirrored(cfg: DistillConfig, train: TensorDict) -> TensorDict:
-    """``train`` plus its reflection across the line of sight when ``cfg.augment_mirror`` (else ``train``)."""
-    if not cfg.augment_mirror:
-        return train
-    ref = train.clone()
-    ref["obs"] = train["obs"] * mirror_signs(cfg.player, "los", cfg.policy.memory).to(train["obs"])
-    ref["target"] = train["target"] * torch.tensor([1.0, -1.0]).to(train["target"])
-    return torch.cat([train, ref])
 
 
 def make_net(cfg: DistillConfig, train_obs: Tensor) -> HeadingPolicy:
@@ -529,7 +210,6 @@ def make_net(cfg: DistillConfig, train_obs: Tensor) -> HeadingPolicy:
     net = HeadingPolicy(policy_input_dim(cfg.player, cfg.policy.features, cfg.policy.memory), cfg.policy).to(cfg.device)
     net.set_normalization(*normalization_stats(train_obs))
     return net
-
 
 
 def optim_settings(cfg: DistillConfig) -> OptimSettings:
@@ -551,35 +231,6 @@ def plot_distill_curves(run: TrainingRun, epoch_rows: list[dict], round_rows: li
         for key, target in (("outcome_agreement", 0.9), ("capture_time_rel_diff_median", 0.1),
                             ("heading_error_deg_mean", 5.0))
     ], x="round", xlabel="round (0 = BC)")
-
-
-# ------------------------------------------------------------------------------------------ resume state
-# resume/state.pt: where the run stands ("phase" fit of round r, with the fit loop's state after its last
-# epoch, or round r "done"); resume/data_<r>.pt: the aggregate after round r's rollouts. Both hold only
-# tensors, numbers and JSON text, and are written atomically after every epoch / round.
-
-
-def _rng_state(generator: torch.Generator) -> dict[str, Tensor]:
-    return {"generator": generator.get_state(), "torch": torch.get_rng_state()}
-
-
-def _set_rng(generator: torch.Generator, rng: dict[str, Tensor]) -> None:
-    generator.set_state(rng["generator"])
-    torch.set_rng_state(rng["torch"])
-
-
-def _save_round_data(run: TrainingRun, r: int, data: Aggregate, generator: torch.Generator, info: dict) -> None:
-    assert data.data is not None
-    run.save_state({"tensors": {k: v.cpu() for k, v in data.data.items()}, "episodes": data.episodes,
-                    "info": json.dumps(info), "rng": _rng_state(generator)}, f"data_{r}.pt")
-
-
-def _load_round_data(run: TrainingRun, r: int, data: Aggregate, device: str) -> tuple[dict, dict[str, Tensor]]:
-    blob = run.load_state(f"data_{r}.pt", device)
-    t = blob["tensors"]
-    data.data = TensorDict({k: v.to(device) for k, v in t.items()}, batch_size=[t["obs"].shape[0]])
-    data.episodes = int(blob["episodes"])
-    return json.loads(blob["info"]), blob["rng"]
 
 
 def distill(
@@ -622,8 +273,10 @@ def distill(
         epoch_rows, round_rows, paths, timings = book["epoch_rows"], book["round_rows"], book["paths"], book["timings"]
         net = HeadingPolicy(policy_input_dim(cfg.player, cfg.policy.features, cfg.policy.memory), cfg.policy).to(cfg.device)
         net.load_state_dict(state["net"])
-        round_info, _ = _load_round_data(run, int(state["round"]), data, cfg.device)
-        _set_rng(generator, state["rng"])
+        blob = run.load_state(f"data_{int(state['round'])}.pt", cfg.device)
+        data.restore(blob, cfg.device)
+        round_info = json.loads(blob["info"])
+        restore_rng(generator, state["rng"])
         if state["phase"] == "done":
             first = int(state["round"]) + 1
         else:
@@ -636,7 +289,7 @@ def distill(
         book = json.dumps({"epoch_rows": epoch_rows, "round_rows": round_rows, "paths": paths, "timings": timings})
         assert net is not None
         run.save_state({"round": r, "phase": phase, "net": net.state_dict(), "fit": fit_state, "book": book,
-                        "rng": _rng_state(generator)})
+                        "rng": rng_state(generator)})
 
     for r in range(first, cfg.dagger.rounds + 1):
         # 1. This round's data: BC episodes (round 0) or learner-driven episodes relabelled by the expert.
@@ -660,7 +313,7 @@ def distill(
             if r > 0:
                 data.trim(cfg.dagger.max_samples, cfg.dagger.window_rounds, r)
             round_info = {"beta": beta, "outcomes": outcomes, "n_bc": n_eps if r == 0 else round_info["n_bc"]}
-            _save_round_data(run, r, data, generator, round_info)
+            run.save_state({**data.state(), "info": json.dumps(round_info), "rng": rng_state(generator)}, f"data_{r}.pt")
         train, val = data.split()
         train = mirrored(cfg, train)
         if net is None:
@@ -725,68 +378,3 @@ def distill(
         plot_distill_curves(run, epoch_rows, round_rows)
     run.finish(status="ok", wall_s_after_round=timings)
     return {"run_dir": str(run.root), "checkpoints": paths, "rounds": round_rows, "epochs": epoch_rows}
-
-
-def eval_suite(cfg: DistillConfig, episodes: int, seed: int, learned: dict[str, str], expert: bool = True) -> EvalSuiteConfig:
-    """The held-out suite of a distillation: ``episodes`` scenarios of the training distribution (seed ``seed``,
-    each with its own true rho), the expert (``expert``) and the ``learned`` entries (label -> strategy spec,
-    ``instance`` for an in-memory network) against the opponent (``opponent``). ``learngame evaluate`` on the
-    same values plays the same episodes."""
-    own = ([EntryConfig("expert", cfg.expert.strategy, dict(cfg.expert.settings))] if expert else []) + [
-        EntryConfig(name, spec) for name, spec in learned.items()]
-    other = [EntryConfig("opponent", cfg.opponent.strategy, dict(cfg.opponent.settings))]
-    pursuers, evaders = (own, other) if cfg.player == "pursuer" else (other, own)
-    comps = [ComparisonConfig(cfg.player, name, "expert", outcomes=["capture"]) for name in learned] if expert else []
-    return sampled_suite(f"{cfg.name}-eval", scenario=cfg.scenario, distribution=cfg.distribution, seed=seed,
-                         episodes=episodes, pursuers=pursuers, evaders=evaders, comparisons=comps, device=cfg.device,
-                         dtype=cfg.dtype)
-
-
-def _pair(cfg: DistillConfig, label: str) -> tuple[str, str]:
-    return (label, "opponent") if cfg.player == "pursuer" else ("opponent", label)
-
-
-def expert_reference(cfg: DistillConfig, episodes: int, seed: int, progress: bool = False) -> imitation.Reference:
-    """The expert's episodes on the held-out suite, with the states it visited (one harness run)."""
-    from learngame.evaluation import evaluate
-
-    res = evaluate(eval_suite(cfg, episodes, seed, {}), record=[(*_pair(cfg, "expert"), cfg.player)], progress=progress)
-    return imitation.reference(res, "expert", "opponent", cfg.player)
-
-
-def evaluate_learned(
-    cfg: DistillConfig, learned: dict[str, Strategy], reference: imitation.Reference, episodes: int, seed: int,
-    progress: bool = False,
-) -> dict[str, dict]:
-    """Imitation metrics of in-memory policies against the expert ``reference`` (same suite, same episodes)."""
-    from learngame.evaluation import evaluate
-
-    suite = eval_suite(cfg, episodes, seed, {name: "instance" for name in learned}, expert=False)
-    res = evaluate(suite, instances={cfg.player: dict(learned)}, progress=progress)
-    return {name: imitation.imitation_metrics(s, reference, res.episodes_of(*_pair(cfg, name)))
-            for name, s in learned.items()}
-
-
-def evaluate_checkpoints(
-    cfg: DistillConfig, checkpoints: dict[str, str | Path], episodes: int | None = None, seed: int | None = None,
-    progress: bool | None = None,
-) -> tuple[dict[str, dict], Any]:
-    """Paired closed-loop evaluation of several checkpoints and the expert on the same held-out episodes.
-
-    Returns ``(imitation metrics per checkpoint, the harness's EvaluationResult)``; ``progress`` (default: the
-    config's) shows the harness's bar.
-    """
-    from learngame.evaluation import evaluate
-    from learngame.policies.checkpoint import load_policy
-
-    progress = cfg.progress if progress is None else progress
-    episodes = episodes or cfg.eval.episodes
-    seed = cfg.eval.seed if seed is None else seed
-    suite = eval_suite(cfg, episodes, seed, {name: f"checkpoint:{path}" for name, path in checkpoints.items()})
-    res = evaluate(suite, record=[(*_pair(cfg, "expert"), cfg.player)], progress=progress)
-    ref = imitation.reference(res, "expert", "opponent", cfg.player)
-    results = {}
-    for name, path in checkpoints.items():
-        learned = load_policy(path, device=cfg.device, player=cfg.player)
-        results[name] = imitation.imitation_metrics(learned, ref, res.episodes_of(*_pair(cfg, name)))
-    return results, res

@@ -51,26 +51,22 @@ from typing import Any
 import torch
 from tensordict import TensorDict
 
-from learngame.game.config import DistributionConfig, ScenarioConfig
-from learngame.game.events import EVENTS, Outcome
+from learngame.game.config import DistributionConfig, ScenarioConfig, StrategySpec
+from learngame.game.events import EVENTS
 from learngame.game.info import OTHER, PLAYERS, info_for
 from learngame.game.scenario import dtype_of, sample_params
-from learngame.infra.config import ConfigError, from_dict, load_config, to_dict
-from learngame.infra.digest import file_sha256
+from learngame.infra.config import ConfigError, load_config, to_dict
 from learngame.infra.runs import seed_everything
-from learngame.policies.checkpoint import load_policy, read_header
+from learngame.policies.checkpoint import checkpoint_provenance, load_policy, resolve_checkpoint, training_scenario
 from learngame.policies.mlp import PolicyStrategy
-from learngame.simulate import simulate
 from learngame.strategies.base import Strategy
 from learngame.strategies.registry import make_strategy
 from learngame.training import (
     EarlyStopping,
-    EvaderLoss,
     EvaderObjective,
     GameBatch,
     OptimSettings,
     Panel,
-    PursuerLoss,
     PursuerObjective,
     Side,
     TrainingRun,
@@ -79,18 +75,13 @@ from learngame.training import (
     make_optimizer,
     make_scheduler,
     plot_curves,
-    pursuer_world,
-    rollout_episodes,
     rollout_window,
     total_loss,
-    validate_logger,
     with_true_rho,
 )
+from learngame.training.bookkeeping import RunSettings
 from learngame.training.fit import at_least, check_finite
-
-REPO_ROOT = Path(__file__).resolve().parents[2]
-"""The checkout this job runs from (learngame/jobs/ -> the repository root)."""
-
+from learngame.training.shac import held_out, make_loss, world
 
 # ======================================================================================================
 # Settings
@@ -98,15 +89,14 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 @dataclass
-class SideConfig:
-    """One player of the fine-tuning games."""
+class SideConfig(StrategySpec):
+    """One player of the fine-tuning games: a strategy spec plus whether the gradient flows through it.
+
+    ``strategy``: ``checkpoint:PATH`` (a learned policy: trainable, differentiable) or an expert spec (``rhc``,
+    ``deceptive`` ...: its commands enter the rollout as constants); PATH is resolved by
+    :func:`learngame.policies.checkpoint.resolve_checkpoint`. ``settings``: those of an expert strategy."""
 
     strategy: str = "checkpoint:checkpoints/pursuer_risk_dagger.pt"
-    """``checkpoint:PATH`` (a learned policy: trainable, differentiable) or an expert spec (``rhc``,
-    ``deceptive`` ...: its commands enter the rollout as constants). Relative paths are looked up in the
-    working directory, then in the repository root."""
-    settings: dict[str, Any] = field(default_factory=dict)
-    """Settings of an expert strategy."""
     gradient: bool = True
     """When this player is the frozen opponent: differentiate through its policy (its weights get no
     gradient, but the trained player's gradient sees how it reacts). Learned policies only."""
@@ -160,6 +150,16 @@ class AcceptanceConfig:
     seed: int = 3_000_017
     """Seed of the scenarios and their true rho (independent of training and of ``eval.seed``)."""
 
+    @property
+    def opponent_spec(self) -> StrategySpec:
+        """``opponent`` with ``opponent_settings`` (the YAML keeps the two flat keys)."""
+        return StrategySpec(self.opponent, dict(self.opponent_settings))
+
+    @property
+    def expert_spec(self) -> StrategySpec | None:
+        """``expert`` with ``expert_settings`` (``None``: no expert)."""
+        return None if self.expert is None else StrategySpec(self.expert, dict(self.expert_settings))
+
     def validate(self, prefix: str = "acceptance") -> None:
         at_least(self.episodes, 1, f"{prefix}.episodes")
         at_least(self.K, 1, f"{prefix}.K")
@@ -169,11 +169,11 @@ class AcceptanceConfig:
 
 
 @dataclass
-class FinetuneConfig:
-    """One fine-tuning run: who is trained, from which checkpoints, against whom, with which loss."""
+class FinetuneConfig(RunSettings):
+    """One fine-tuning run: who is trained, from which checkpoints, against whom, with which loss (the run's name,
+    seed, device, dtype, logger, plots and progress: :class:`~learngame.training.bookkeeping.RunSettings`)."""
 
     name: str = "finetune"
-    """Run name (the run folder is ``runs/<name>-<timestamp>`` unless ``--out`` is given)."""
     rounds: list[str] = field(default_factory=lambda: ["pursuer"])
     """Who is trained in each round, in order (the other player frozen): e.g. ``[pursuer]``, ``[pursuer, evader]``."""
     pursuer: SideConfig = field(default_factory=SideConfig)
@@ -207,21 +207,7 @@ class FinetuneConfig:
     """Held-out evaluation during training."""
     acceptance: AcceptanceConfig = field(default_factory=AcceptanceConfig)
     """Paired evaluation of ``--evaluate``."""
-    seed: int = 0
-    """Seed of every random draw (scenarios, true rho with its own stream)."""
-    device: str = "cpu"
-    """Torch device of the rollouts and the networks."""
-    dtype: str = "float64"
-    """Simulation dtype (the networks keep their checkpoint dtype)."""
-    logger: str = "csv"
-    """Scalar logger through torchrl's interface: csv (``<run>/logs``), tensorboard (``<run>/tensorboard``), mlflow, wandb or none
-    (:func:`learngame.training.bookkeeping.make_logger`)."""
-    tensorboard: bool = False
-    """Legacy switch: ``true`` selects ``logger: tensorboard``."""
-    plots: bool = True
-    """Write the learning-curve figure."""
     progress: bool = True
-    """Show a progress bar."""
 
     def validate(self) -> None:
         if not self.rounds or any(r not in PLAYERS for r in self.rounds):
@@ -229,9 +215,7 @@ class FinetuneConfig:
         for who in set(self.rounds):
             if not getattr(self, who).strategy.startswith("checkpoint:"):
                 raise ConfigError(f"{who}.strategy: the trained {who} must be a learned policy (checkpoint:PATH)")
-        if self.dtype not in ("float32", "float64"):
-            raise ConfigError(f"dtype: must be float32 or float64, got {self.dtype!r}")
-        validate_logger(self.logger)
+        self.validate_run()
         at_least(self.iterations, 1, "iterations")
         at_least(self.episodes, 1, "episodes")
         at_least(self.window, 1, "window")
@@ -251,7 +235,6 @@ class FinetuneConfig:
             self.distribution.validate("distribution")
 
 
-
 def load_finetune_config(path: str | Path | None, overrides: list[str] | None = None) -> FinetuneConfig:
     """:class:`FinetuneConfig` from YAML (``inherit:`` supported) plus ``key=value`` overrides."""
     return load_config(FinetuneConfig, path, overrides)
@@ -262,23 +245,12 @@ def load_finetune_config(path: str | Path | None, overrides: list[str] | None = 
 # ======================================================================================================
 
 
-def checkpoint_path(spec: str) -> Path:
-    """The file of a ``checkpoint:PATH`` spec: PATH, else PATH under the repository root, else a shipped
-    checkpoint of that name or path (:mod:`learngame.infra.resources`)."""
-    from learngame.infra.resources import resolve_checkpoint
-
-    p = Path(spec.split(":", 1)[1])
-    if p.is_absolute() or p.exists():
-        return p
-    return REPO_ROOT / p if (REPO_ROOT / p).exists() else resolve_checkpoint(p)
-
-
 def make_player(who: str, side: SideConfig, scenario: ScenarioConfig, device: str) -> Strategy:
     """The player's strategy: a loaded checkpoint (on ``device``) or an expert from the registry."""
     if side.strategy.startswith("checkpoint:"):
         if side.settings:
             raise ConfigError(f"{who}.settings: a checkpoint policy takes no settings")
-        return load_policy(checkpoint_path(side.strategy), device=device, player=who)
+        return load_policy(resolve_checkpoint(side.strategy), device=device, player=who)
     return make_strategy(who, side.strategy, side.settings, scenario, device)
 
 
@@ -287,16 +259,8 @@ def resolve(cfg: FinetuneConfig) -> FinetuneConfig:
     if cfg.scenario is not None and cfg.distribution is not None:
         return cfg
     who = cfg.rounds[0]
-    header = read_header(checkpoint_path(getattr(cfg, who).strategy))
-    train = header.get("train_config") or {}
-    try:
-        scenario = cfg.scenario or from_dict(ScenarioConfig, train["scenario"], "scenario")
-        distribution = cfg.distribution or from_dict(DistributionConfig, train["distribution"], "distribution")
-    except (KeyError, TypeError):
-        raise ConfigError(
-            f"scenario: the {who} checkpoint's header has no training scenario/distribution; give them in the config"
-        ) from None
-    return replace(cfg, scenario=scenario, distribution=distribution)
+    scenario, distribution = training_scenario(resolve_checkpoint(getattr(cfg, who).strategy), who)
+    return replace(cfg, scenario=cfg.scenario or scenario, distribution=cfg.distribution or distribution)
 
 
 def draw(cfg: FinetuneConfig, n: int, gen: torch.Generator, rho_gen: torch.Generator) -> TensorDict:
@@ -306,52 +270,9 @@ def draw(cfg: FinetuneConfig, n: int, gen: torch.Generator, rho_gen: torch.Gener
     return with_true_rho(params, cfg.true_rho, rho_gen)
 
 
-def start_provenance(cfg: FinetuneConfig, who: str) -> dict[str, Any]:
-    """Where the trained player started: checkpoint path, SHA-256, and that checkpoint's own provenance."""
-    path = checkpoint_path(getattr(cfg, who).strategy)
-    h = read_header(path)
-    return {
-        "path": str(path), "sha256": file_sha256(path), "provenance": h.get("provenance"),
-        "dataset": h.get("dataset"), "train_config_name": (h.get("train_config") or {}).get("name"),
-    }
-
-
 # ======================================================================================================
 # One round
 # ======================================================================================================
-
-
-def make_loss(cfg: FinetuneConfig, who: str, net, reference):
-    if who == "pursuer":
-        return PursuerLoss(net, reference, cfg.pursuer_loss, cfg.scenario.relevance)  # type: ignore[union-attr]
-    return EvaderLoss(net, reference, cfg.evader_loss)
-
-
-def world(who: str, params: TensorDict) -> TensorDict:
-    """The params the trained player's games are played in (the pursuer's belief, or the true game)."""
-    return pursuer_world(params) if who == "pursuer" else params
-
-
-@torch.no_grad()
-def held_out(cfg: FinetuneConfig, who: str, loss_module, sides: dict[str, Side], params: TensorDict) -> dict[str, Any]:
-    """Full-episode loss of the trained player in its world, and (``eval.outcomes``) true-world outcome rates."""
-    mode = cfg.scenario.event_mode  # type: ignore[union-attr]
-    window = rollout_episodes(world(who, params), sides["pursuer"], sides["evader"], trained=who, mode=mode)
-    terms = loss_module(window)
-    row: dict[str, Any] = {"val_loss": float(total_loss(terms))}
-    row.update({f"val_{k}": float(v) for k, v in terms.items()})
-    if cfg.eval.outcomes:
-        traj = simulate(params, sides["pursuer"].strategy, sides["evader"].strategy, mode, record_lookahead=False)
-        from learngame.evaluation.metrics import outcome_counts
-
-        final = traj[:, -1]
-        for name, k in outcome_counts(final["outcome"]).items():
-            row[f"true_{name}_rate"] = k / final.batch_size[0]
-        row["true_clearance_pursuer_median"] = float(final["clear_p"].median())  # min distance to the true rim
-        row["true_clearance_evader_median"] = float(final["clear_e"].median())
-        cap = final["outcome"] == Outcome.capture
-        row["true_capture_time_median"] = float(final["t"][cap].median()) if bool(cap.any()) else float("nan")
-    return row
 
 
 def train_round(
@@ -370,7 +291,7 @@ def train_round(
             q.requires_grad_(False)
     side_cfg = getattr(cfg, OTHER[who])
     sides = {who: Side(policy, True), OTHER[who]: Side(opponent, side_cfg.gradient)}
-    loss_module = make_loss(cfg, who, policy.net, reference)
+    loss_module = make_loss(who, policy.net, reference, cfg.pursuer_loss, cfg.evader_loss, cfg.scenario.relevance)  # type: ignore[union-attr]
     params_trained = [q for q in policy.net.parameters()]
     opt = make_optimizer(params_trained, cfg.optim)
     sched = make_scheduler(opt, cfg.optim, cfg.iterations)
@@ -380,7 +301,8 @@ def train_round(
 
     def evaluate(it: int) -> bool:
         policy.net.eval()
-        ev = {"round": r, "player": who, "iteration": it, **held_out(cfg, who, loss_module, sides, held)}
+        ev = {"round": r, "player": who, "iteration": it,
+              **held_out(loss_module, sides, held, who, mode, cfg.eval.outcomes)}
         stop = stopper.update(ev["val_loss"], it)
         ev["best_iteration"] = stopper.best_step
         evals.append(ev)
@@ -483,7 +405,7 @@ def finetune(cfg: FinetuneConfig, out: str | Path | None = None, root: str | Pat
     logger = make_logger(cfg.logger, cfg.name, run, tensorboard=cfg.tensorboard)
     t0 = time.perf_counter()
     players = {who: make_player(who, getattr(cfg, who), cfg.scenario, cfg.device) for who in PLAYERS}  # type: ignore[arg-type]
-    starts = {who: start_provenance(cfg, who) for who in set(cfg.rounds)}
+    starts = {who: checkpoint_provenance(resolve_checkpoint(getattr(cfg, who).strategy)) for who in set(cfg.rounds)}
     # The trust region pulls toward the DISTILLED policy (the start), in every round of that player.
     references = {who: copy.deepcopy(players[who].net).eval() for who in set(cfg.rounds)}  # type: ignore[attr-defined]
     held = draw(cfg, cfg.eval.episodes, eval_gen, eval_rho_gen)
@@ -522,92 +444,3 @@ def finetune(cfg: FinetuneConfig, out: str | Path | None = None, root: str | Pat
         plot_finetune_curves(run, rows, evals)
     run.finish(status="ok", wall_s_after_round=timings)
     return {"run_dir": str(run.root), "checkpoints": paths, "evals": evals, "iterations": rows}
-
-
-# ======================================================================================================
-# Paired evaluation of checkpoints (``learngame finetune --evaluate``): the evaluation harness
-# ======================================================================================================
-
-
-def eval_suite(cfg: FinetuneConfig, checkpoints: dict[str, str | Path], player: str):
-    """The harness suite of ``--evaluate``: ``acceptance.episodes`` scenarios of the distribution (seed
-    ``acceptance.seed``) with ``acceptance.K`` true-rho draws (``true_rho``), the checkpoints, the expert and,
-    with ``acceptance.matched_margin``, the expert with the trained player's clearance margin (the barrier
-    margin of his loss as the expert's ``margin``), each at every ``acceptance.Q`` (pursuer), against the
-    opponent. Comparisons: every checkpoint against the first one, against the expert and the matched expert."""
-    from learngame.evaluation.config import ComparisonConfig, EntryConfig, sampled_suite
-
-    a = cfg.acceptance
-    qs = list(a.Q) if (a.Q is not None and player == "pursuer") else [None]
-
-    from learngame.strategies.registry import reads_belief
-
-    def variants(label: str, spec: str, settings: dict) -> list[EntryConfig]:
-        if not (spec.startswith("checkpoint:") or reads_belief(player, spec)):
-            return [EntryConfig(label, spec, dict(settings))]  # Q would change nothing: one entry for every Q
-        return [EntryConfig(label if q is None else f"{label} (Q={q:g})", spec, dict(settings), Q=q) for q in qs]
-
-    own: list = []
-    for name, path in checkpoints.items():
-        own += variants(name, f"checkpoint:{checkpoint_path(f'checkpoint:{path}')}", {})
-    experts = []
-    if a.expert is not None:
-        experts.append(f"expert {a.expert}")
-        own += variants(experts[-1], a.expert, a.expert_settings)
-        margin = (cfg.pursuer_loss.barrier_margin if player == "pursuer" else cfg.evader_loss.barrier_margin)
-        if a.matched_margin and margin > 0 and a.expert in ("rhc", "deceptive"):
-            experts.append(f"expert {a.expert} (margin {margin:g})")
-            own += variants(experts[-1], a.expert, {**a.expert_settings, "margin": margin})
-    belief_free = {x.name for x in own if x.Q is None and x.name in experts and qs != [None]}
-    other = [EntryConfig("opponent", a.opponent if not a.opponent.startswith("checkpoint:") else
-                         f"checkpoint:{checkpoint_path(a.opponent)}", dict(a.opponent_settings))]
-    names = list(checkpoints)
-    comps = []
-    for q in qs:
-        def lab(x: str, q: float | None = q) -> str:
-            return x if q is None else f"{x} (Q={q:g})"
-
-        for name in names[1:]:
-            comps.append(ComparisonConfig(player, lab(name), lab(names[0]), outcomes=list(EVENTS)))
-        for name in names:
-            for e in experts:
-                ref = e if e in belief_free else lab(e)
-                comps.append(ComparisonConfig(player, lab(name), ref, outcomes=list(EVENTS)))
-    pursuers, evaders = (own, other) if player == "pursuer" else (other, own)
-    suite = sampled_suite(f"{cfg.name}-eval", scenario=cfg.scenario, distribution=cfg.distribution, seed=a.seed,  # type: ignore[arg-type]
-                          episodes=a.episodes, pursuers=pursuers, evaders=evaders, comparisons=comps, K=a.K,
-                          true_rho=cfg.true_rho, device=cfg.device, dtype=cfg.dtype)
-    suite.figures = True
-    return suite
-
-
-def evaluate_checkpoints(cfg: FinetuneConfig, checkpoints: dict[str, str | Path], progress: bool = False):
-    """Paired games of the checkpoints (and the expert, and the margin-matched expert) against
-    ``acceptance.opponent``, played and analysed by the evaluation harness (:func:`eval_suite`).
-
-    All checkpoints must hold the same player. Returns the harness's :class:`EvaluationResult`.
-    """
-    from learngame.evaluation import evaluate
-
-    if not checkpoints:
-        raise ConfigError("--evaluate: give at least one NAME=CHECKPOINT")
-    headers = {name: read_header(checkpoint_path(f"checkpoint:{p}")) for name, p in checkpoints.items()}
-    who = {h.get("player") for h in headers.values()}
-    if len(who) != 1:
-        raise ConfigError(f"--evaluate: the checkpoints hold different players ({sorted(map(str, who))})")
-    player = who.pop()
-    if cfg.scenario is None or cfg.distribution is None:
-        first = next(iter(checkpoints.values()))
-        cfg = replace(cfg, rounds=[player], **{player: SideConfig(f"checkpoint:{first}")})
-        cfg = resolve(cfg)
-    return evaluate(eval_suite(cfg, checkpoints, player), progress=progress)
-
-
-def evaluation_markdown(result) -> str:
-    """Rates of every pairing, then the paired comparisons (every outcome, Tango intervals, exact McNemar p)."""
-    from learngame.evaluation.report import comparisons_table, rate_lines
-
-    cfg = result.config
-    head = (f"{result.scenarios.S} scenarios x K = {result.scenarios.K} true-rho draws ({cfg.monte_carlo.kind}), "
-            f"seed {cfg.seed}; 95% intervals (docs/evaluation.md#statistics)")
-    return "\n".join([head, "", "```", *rate_lines(result), "```", "", comparisons_table(result.comparisons)])

@@ -71,7 +71,7 @@ from learngame.game.events import Outcome, observed_counts
 from learngame.game.info import EVADER_KEYS, PLAYERS, PURSUER_KEYS
 from learngame.game.scenario import dtype_of, sample_params, scenario_params
 from learngame.infra.config import ConfigError, apply_overrides, deep_merge, from_dict, load_yaml, to_dict
-from learngame.infra.fsutil import with_path, write_text_atomic
+from learngame.infra.fsutil import with_path, write_json_atomic
 from learngame.policies.features import FEATURE_NAMES, evader_features, pursuer_features
 from learngame.rollout import Record, rollout
 from learngame.simulate import max_steps
@@ -164,11 +164,6 @@ def _first_difference(a: Any, b: Any, prefix: str = "") -> str | None:
                 return d
         return None
     return None if a == b else (prefix or "<root>")
-
-
-def _write_json_atomic(path: Path, obj: Any) -> None:
-    """Atomic and durable; the temp name is unique per writer, so shard processes never collide."""
-    write_text_atomic(path, json.dumps(obj, indent=2) + "\n")
 
 
 def _chunk_dir(root: Path, i: int) -> Path:
@@ -352,7 +347,7 @@ def _prepare(cfg: GenerateConfig, root: Path, T: int, resume: bool, shard: tuple
     else:
         if (root / "chunks").exists() and any((root / "chunks").iterdir()):
             raise ValueError(f"out: {root} holds chunks but no manifest.json; not a dataset of this generator")
-        _write_json_atomic(man_path, manifest)
+        write_json_atomic(man_path, manifest)
     cdir = root / "chunks"
     try:
         cdir.mkdir(exist_ok=True)
@@ -456,6 +451,6 @@ def _write_summary(root: Path, cfg: GenerateConfig, repaired: list[int] | None =
         "decisions_per_s": 2 * steps / wall if wall > 0 else None,
         "repaired_chunks": list(repaired or []),
     }
-    _write_json_atomic(root / "summary.json", summary)
+    write_json_atomic(root / "summary.json", summary)
 
 

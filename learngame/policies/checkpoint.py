@@ -37,8 +37,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from learngame.infra.config import ConfigError, to_dict
+from learngame.game.config import DistributionConfig, ScenarioConfig
+from learngame.infra.config import ConfigError, from_dict, to_dict
+from learngame.infra.digest import file_sha256
 from learngame.infra.fsutil import remove_stale_tmp, torch_save_atomic
+from learngame.infra.resources import find
 from learngame.policies.features import FEATURE_KINDS, INFO_KEYS, policy_input_dim, policy_input_names
 from learngame.policies.mlp import ACTIVATIONS, HeadingPolicy, PolicyConfig, PolicyStrategy
 
@@ -442,3 +445,48 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu", player: st
     net = _build(path, header, state)
     net = net.to(device).eval()
     return PolicyStrategy(net, held, header)
+
+
+CHECKPOINT = "checkpoint:"
+"""The strategy-spec prefix of a learned policy (``checkpoint:PATH``)."""
+
+
+def resolve_checkpoint(spec: str | Path, base: str | Path | None = None) -> Path:
+    """The file a ``checkpoint:PATH`` spec (or a bare PATH) names: the one resolver every command uses.
+
+    PATH as given when it is absolute or exists (from the current folder); else PATH under ``base`` (a suite
+    file's folder) or one of its parents; else the shipped checkpoint of that name or ``checkpoints/...`` path
+    (:func:`learngame.infra.resources.find`: also from a wheel or another folder); else PATH unchanged, so the
+    caller's "not found" names what the user typed. Exported programs (``learngame export``) resolve alike.
+    """
+    text = str(spec)
+    p = Path(text[len(CHECKPOINT):] if text.startswith(CHECKPOINT) else text)
+    if p.is_absolute() or p.exists():
+        return p
+    if base is not None:
+        for folder in (Path(base), *Path(base).parents):
+            if (folder / p).exists():
+                return folder / p
+    return find("checkpoints", p) or p
+
+
+def training_scenario(path: str | Path, who: str = "policy") -> tuple[ScenarioConfig, DistributionConfig]:
+    """``(ScenarioConfig, DistributionConfig)`` a checkpoint was trained on (its header's ``train_config``), so a
+    later job plays the same mixture of games; a header without them is a one-line ``ConfigError``."""
+    train = read_header(path).get("train_config") or {}
+    try:
+        return (from_dict(ScenarioConfig, train["scenario"], "scenario"),
+                from_dict(DistributionConfig, train["distribution"], "distribution"))
+    except (KeyError, TypeError):
+        raise ConfigError(
+            f"scenario: the {who} checkpoint's header has no training scenario/distribution; give them in the config"
+        ) from None
+
+
+def checkpoint_provenance(path: str | Path) -> dict[str, Any]:
+    """Where a run started from: the checkpoint's path, SHA-256 and its own provenance (recorded in the new header)."""
+    h = read_header(path)
+    return {
+        "path": str(path), "sha256": file_sha256(path), "provenance": h.get("provenance"),
+        "dataset": h.get("dataset"), "train_config_name": (h.get("train_config") or {}).get("name"),
+    }

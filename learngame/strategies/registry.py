@@ -70,13 +70,12 @@ def make_strategy(
     if not isinstance(spec, str):
         raise ConfigError(f"{player}.strategy: expected a strategy name, got {quote(spec)}")
     if spec.startswith("checkpoint:"):
-        from learngame.infra.resources import resolve_checkpoint
-        from learngame.policies.checkpoint import load_policy
+        from learngame.policies.checkpoint import load_policy, resolve_checkpoint
         from learngame.policies.export import detect_format, load_exported
 
         if settings:
             raise ConfigError(f"{player}.settings.{next(iter(settings))}: a checkpoint policy takes no settings")
-        path = resolve_checkpoint(spec.split(":", 1)[1])  # a path, or a shipped checkpoint's name
+        path = resolve_checkpoint(spec)  # a path, or a shipped checkpoint's name
         # an exported program (learngame export: ONNX, TorchScript, torch.export) or a policy checkpoint
         strat = load_exported(path, device=device) if detect_format(path) else load_policy(path, device=device)
         if strat.player != player:

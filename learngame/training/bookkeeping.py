@@ -18,6 +18,7 @@ import datetime as _dt
 import json
 import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,48 @@ from learngame.infra.runs import RunDir, _jsonable, git_commit
 
 IGNORED_ON_RESUME = ("progress", "logger", "tensorboard")
 """Config keys a resumed run may change (they do not affect any number)."""
+DTYPES = ("float32", "float64")
+
+
+@dataclass
+class RunSettings:
+    """The settings every training job shares (the base of ``DistillConfig`` and ``FinetuneConfig``): how a run is
+    named, seeded, placed and reported; none of them is the algorithm's."""
+
+    name: str = "run"
+    """Run name (the run folder is ``runs/<name>-<timestamp>`` unless ``--out`` is given)."""
+    seed: int = 0
+    """Seed of every random draw (scenarios, splits, initialisation, minibatches, true rho with its own stream)."""
+    device: str = "cpu"
+    """Torch device of the simulation and the training."""
+    dtype: str = "float64"
+    """Simulation dtype (the networks train in float32 / keep their checkpoint dtype)."""
+    logger: str = "csv"
+    """Scalar logger through torchrl's interface: csv (``<run>/logs``), tensorboard (``<run>/tensorboard``), mlflow,
+    wandb or none (:func:`make_logger`)."""
+    tensorboard: bool = False
+    """Legacy switch: ``true`` selects ``logger: tensorboard``."""
+    plots: bool = True
+    """Write the learning-curve figures."""
+    progress: bool = False
+    """Show progress bars (and a line per round on stderr)."""
+
+    def validate_run(self) -> None:
+        """The shared fields' checks (one line naming the key)."""
+        if self.dtype not in DTYPES:
+            raise ConfigError(f"dtype: must be float32 or float64, got {self.dtype!r}")
+        validate_logger(self.logger)
+
+
+def rng_state(generator: torch.Generator) -> dict[str, torch.Tensor]:
+    """The run's random state for ``resume/``: its generator and torch's global RNG."""
+    return {"generator": generator.get_state(), "torch": torch.get_rng_state()}
+
+
+def restore_rng(generator: torch.Generator, state: dict[str, torch.Tensor]) -> None:
+    """Undo :func:`rng_state`: the resumed run draws what the uninterrupted one would have."""
+    generator.set_state(state["generator"])
+    torch.set_rng_state(state["torch"])
 
 
 def expert_source_digest() -> str:
