@@ -63,6 +63,7 @@ from learngame.game.events import Outcome
 from learngame.game.info import EVADER_KEYS, PLAYERS, PURSUER_KEYS, evader_info, pursuer_info
 from learngame.game.referee import check_strategy_action, initial_state, referee_step
 from learngame.game.scenario import dtype_of, sample_params, scenario_params
+from learngame.infra.config import from_dict
 from learngame.infra.threads import small_tensor_threads
 from learngame.policies.features import FEATURE_KINDS, feature_dim, features_for
 from learngame.strategies.base import Strategy, unit_heading
@@ -133,6 +134,25 @@ def pursuer_reward(state: TensorDictBase, new_state: TensorDictBase, params: Ten
     h = new_state["t"] - state["t"]
     r = terminal - time_cost * h / params["t_max"]
     return torch.where(running, r, torch.zeros_like(r))
+
+
+def game_setup(
+    scenario: ScenarioConfig | dict | None, distribution: DistributionConfig | dict | None, event_mode: str | None,
+) -> tuple[ScenarioConfig, DistributionConfig | None, str]:
+    """The scenario (default :class:`ScenarioConfig`), the distribution (``None``: the fixed scenario) and the
+    referee's event mode of a gymnasium / PettingZoo view, mappings read as configs and all of them checked."""
+    if isinstance(scenario, dict):
+        scenario = from_dict(ScenarioConfig, scenario, "scenario")
+    scenario = scenario if scenario is not None else ScenarioConfig()
+    scenario.validate("scenario")
+    if isinstance(distribution, dict):
+        distribution = from_dict(DistributionConfig, distribution, "distribution")
+    if distribution is not None:
+        distribution.validate("distribution")
+    mode = event_mode if event_mode is not None else scenario.event_mode
+    if mode not in ("discrete", "continuous"):
+        raise ValueError(f"event_mode: must be 'discrete' or 'continuous', got {mode!r}")
+    return scenario, distribution, mode
 
 
 def game_transition(

@@ -29,13 +29,12 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from learngame.envs.game_env import OBS_DIM, game_transition, observation_from_info
+from learngame.envs.game_env import OBS_DIM, game_setup, game_transition, observation_from_info
 from learngame.game.config import DistributionConfig, ScenarioConfig
 from learngame.game.events import Outcome
 from learngame.game.info import info_for
 from learngame.game.referee import check_strategy_action, initial_state, obstacles
 from learngame.game.scenario import dtype_of, sample_params, scenario_params
-from learngame.infra.config import from_dict
 from learngame.infra.threads import small_tensor_threads
 from learngame.strategies.base import Strategy
 from learngame.strategies.registry import make_strategy
@@ -77,21 +76,11 @@ class GameViewEnv(gym.Env):
         device: str | torch.device = "cpu",
     ) -> None:
         self.device = torch.device(device)
-        if isinstance(scenario, dict):
-            scenario = from_dict(ScenarioConfig, scenario, "scenario")
-        self.scenario = scenario if scenario is not None else ScenarioConfig()
-        self.scenario.validate("scenario")
-        if isinstance(distribution, dict):
-            distribution = from_dict(DistributionConfig, distribution, "distribution")
-        if distribution is not None:
-            distribution.validate("distribution")
-        self.distribution = distribution
+        self.scenario, self.distribution, event_mode = game_setup(scenario, distribution, event_mode)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
-        self.event_mode = event_mode if event_mode is not None else self.scenario.event_mode
-        if self.event_mode not in ("discrete", "continuous"):
-            raise ValueError(f"event_mode: must be 'discrete' or 'continuous', got {self.event_mode!r}")
+        self.event_mode = event_mode
         self.time_cost = float(time_cost)
         self.dtype = dtype_of(dtype) if isinstance(dtype, str) else dtype
         self.opponent_player = OPPONENT[self.player]

@@ -27,13 +27,12 @@ import torch
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from learngame.envs.game_env import game_transition
+from learngame.envs.game_env import game_setup, game_transition
 from learngame.game.config import DistributionConfig, ScenarioConfig
 from learngame.game.events import Outcome
 from learngame.game.info import info_for
 from learngame.game.referee import initial_state
 from learngame.game.scenario import dtype_of, sample_params, scenario_params
-from learngame.infra.config import from_dict
 from learngame.infra.threads import small_tensor_threads
 from learngame.policies.features import FEATURE_KINDS, feature_dim, features_for
 from learngame.policies.packing import info_dim, pack_info
@@ -68,24 +67,14 @@ class PursuitEvasionParallelEnv(ParallelEnv):
         device: str | torch.device = "cpu",
         render_mode: str | None = None,
     ) -> None:
-        if isinstance(scenario, dict):
-            scenario = from_dict(ScenarioConfig, scenario, "scenario")
-        self.scenario = scenario if scenario is not None else ScenarioConfig()
-        self.scenario.validate("scenario")
-        if isinstance(distribution, dict):
-            distribution = from_dict(DistributionConfig, distribution, "distribution")
-        if distribution is not None:
-            distribution.validate("distribution")
-        self.distribution = distribution
+        self.scenario, self.distribution, event_mode = game_setup(scenario, distribution, event_mode)
         if observation != "info" and observation not in FEATURE_KINDS:
             raise ValueError(f"observation: must be 'info' or one of {FEATURE_KINDS}, got {observation!r}")
         if render_mode is not None:
             raise ValueError("render_mode: this view has no renderer (use learngame.envs.gym_env's rgb_array views)")
         self.render_mode = None
         self.observation = observation
-        self.event_mode = event_mode if event_mode is not None else self.scenario.event_mode
-        if self.event_mode not in ("discrete", "continuous"):
-            raise ValueError(f"event_mode: must be 'discrete' or 'continuous', got {self.event_mode!r}")
+        self.event_mode = event_mode
         self.time_cost = float(time_cost)
         if obs_dtype not in ("float32", "float64"):
             raise ValueError(f"obs_dtype: must be 'float32' or 'float64', got {obs_dtype!r}")

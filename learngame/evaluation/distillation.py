@@ -14,8 +14,8 @@ from typing import Any
 
 from learngame.evaluation import imitation
 from learngame.evaluation.config import ComparisonConfig, EntryConfig, EvalSuiteConfig, sampled_suite
-from learngame.evaluation.harness import evaluate
-from learngame.policies.checkpoint import load_policy
+from learngame.evaluation.harness import EvaluationResult, evaluate
+from learngame.policies.checkpoint import CHECKPOINT, load_policy, resolve_checkpoint
 from learngame.strategies.base import Strategy
 
 
@@ -58,7 +58,7 @@ def evaluate_learned(
 def evaluate_checkpoints(
     cfg: Any, checkpoints: dict[str, str | Path], episodes: int | None = None, seed: int | None = None,
     progress: bool | None = None,
-) -> tuple[dict[str, dict], Any]:
+) -> tuple[dict[str, dict], EvaluationResult]:
     """Paired closed-loop evaluation of several checkpoints and the expert on the same held-out episodes.
 
     Returns ``(imitation metrics per checkpoint, the harness's EvaluationResult)``; ``progress`` (default: the
@@ -67,11 +67,11 @@ def evaluate_checkpoints(
     progress = cfg.progress if progress is None else progress
     episodes = episodes or cfg.eval.episodes
     seed = cfg.eval.seed if seed is None else seed
-    suite = eval_suite(cfg, episodes, seed, {name: f"checkpoint:{path}" for name, path in checkpoints.items()})
+    suite = eval_suite(cfg, episodes, seed, {name: f"{CHECKPOINT}{path}" for name, path in checkpoints.items()})
     res = evaluate(suite, record=[(*_pair(cfg, "expert"), cfg.player)], progress=progress)
     ref = imitation.reference(res, "expert", "opponent", cfg.player)
     results = {}
     for name, path in checkpoints.items():
-        learned = load_policy(path, device=cfg.device, player=cfg.player)
+        learned = load_policy(resolve_checkpoint(path), device=cfg.device, player=cfg.player)
         results[name] = imitation.imitation_metrics(learned, ref, res.episodes_of(*_pair(cfg, name)))
     return results, res

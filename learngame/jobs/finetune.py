@@ -2,7 +2,8 @@
 
 Run it with ``learngame finetune --config configs/finetune/pursuer.yaml [--set key=value ...] [--out DIR]``.
 Everything the run does is in :class:`FinetuneConfig`; the losses, rollouts, fit helpers, plots and run
-bookkeeping come from :mod:`learngame.training`. The recipe, for each round (``rounds: [pursuer]``,
+bookkeeping come from :mod:`learngame.training` (a round's loss, world and held-out games:
+:mod:`learngame.training.shac`), ``--evaluate`` is :mod:`learngame.evaluation.acceptance`. The recipe, for each round (``rounds: [pursuer]``,
 ``[evader]`` or alternating ``[pursuer, evader, ...]``; the other player is frozen at its current policy):
 
 1. Keep ``episodes`` games in flight, drawn from the scenario distribution the start checkpoint was
@@ -57,7 +58,13 @@ from learngame.game.info import OTHER, PLAYERS, info_for
 from learngame.game.scenario import dtype_of, sample_params
 from learngame.infra.config import ConfigError, load_config, to_dict
 from learngame.infra.runs import seed_everything
-from learngame.policies.checkpoint import checkpoint_provenance, load_policy, resolve_checkpoint, training_scenario
+from learngame.policies.checkpoint import (
+    CHECKPOINT,
+    checkpoint_provenance,
+    load_policy,
+    resolve_checkpoint,
+    training_scenario,
+)
 from learngame.policies.mlp import PolicyStrategy
 from learngame.strategies.base import Strategy
 from learngame.strategies.registry import make_strategy
@@ -213,7 +220,7 @@ class FinetuneConfig(RunSettings):
         if not self.rounds or any(r not in PLAYERS for r in self.rounds):
             raise ConfigError(f"rounds: a non-empty list of 'pursuer' / 'evader', got {self.rounds!r}")
         for who in set(self.rounds):
-            if not getattr(self, who).strategy.startswith("checkpoint:"):
+            if not getattr(self, who).strategy.startswith(CHECKPOINT):
                 raise ConfigError(f"{who}.strategy: the trained {who} must be a learned policy (checkpoint:PATH)")
         self.validate_run()
         at_least(self.iterations, 1, "iterations")
@@ -247,7 +254,7 @@ def load_finetune_config(path: str | Path | None, overrides: list[str] | None = 
 
 def make_player(who: str, side: SideConfig, scenario: ScenarioConfig, device: str) -> Strategy:
     """The player's strategy: a loaded checkpoint (on ``device``) or an expert from the registry."""
-    if side.strategy.startswith("checkpoint:"):
+    if side.strategy.startswith(CHECKPOINT):
         if side.settings:
             raise ConfigError(f"{who}.settings: a checkpoint policy takes no settings")
         return load_policy(resolve_checkpoint(side.strategy), device=device, player=who)

@@ -175,24 +175,11 @@ def make_header(
     }
 
 
-def save_policy(
-    path: str | Path,
-    net: HeadingPolicy,
-    *,
-    player: str,
-    policy_cfg: PolicyConfig | None = None,
-    game: str = "pursuit-evasion-uncertain-obstacle",
-    train_config: Any = None,
-    dataset: Any = None,
-    metrics: Any = None,
-) -> Path:
-    """Write ``net`` and its header to ``path`` atomically (temp file + fsync + ``os.replace``)."""
+def save_policy(path: str | Path, net: HeadingPolicy, **header: Any) -> Path:
+    """Write ``net`` and its header (:func:`make_header` of ``header``: ``player``, ``policy_cfg``, ``game``,
+    ``train_config``, ``dataset``, ``metrics``) to ``path`` atomically (temp file + fsync + ``os.replace``)."""
     path = Path(path)
-    header = make_header(
-        net, player=player, policy_cfg=policy_cfg, game=game, train_config=train_config, dataset=dataset,
-        metrics=metrics,
-    )
-    _write(path, make_payload(header, net.state_dict()))
+    _write(path, make_payload(make_header(net, **header), net.state_dict()))
     return path
 
 

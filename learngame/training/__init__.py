@@ -5,7 +5,11 @@
 - :mod:`~learngame.training.diff_rollout`: batched differentiable rollouts through the referee and the
   policies, in truncated SHAC-style windows; the pursuer's world (``rho := rho_bar``).
 - :mod:`~learngame.training.fit`: optimiser, LR schedules, early stopping, the resumable supervised fit loop.
-- :mod:`~learngame.training.bookkeeping`: run directory, checkpoints with provenance, atomic resume state.
+- :mod:`~learngame.training.bookkeeping`: the shared run settings (:class:`RunSettings`), run directory, checkpoints
+  with provenance, atomic resume state.
+- :mod:`~learngame.training.dagger`: DAgger's relabelled closed-loop rollouts and the aggregated dataset.
+- :mod:`~learngame.training.samples`: distillation samples from / to stored datasets (mirroring, memory inputs).
+- :mod:`~learngame.training.shac`: a fine-tuning round's world, loss object and held-out evaluation.
 - :mod:`~learngame.training.plots`: learning-curve figures.
 - the true obstacle velocity drawn around ``rho_bar`` is :mod:`learngame.game.uncertainty` (re-exported here), the
   one sampler that the evaluation harness uses too; evaluation games and their statistics are

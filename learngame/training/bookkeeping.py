@@ -103,8 +103,9 @@ def _first_difference(a: Any, b: Any, prefix: str = "") -> str | None:
     return None if a == b else (prefix or "<config>")
 
 
-class TrainingRun:
-    """The run directory of one training run (see the module docstring)."""
+class TrainingRun(RunDir):
+    """The run directory of one training run: a :class:`RunDir` plus ``checkpoints/`` and ``resume/`` (see the
+    module docstring)."""
 
     def __init__(
         self, name: str, config: Any, *, out: str | Path | None = None, root: str | Path = "runs", seed: int | None = None,
@@ -124,7 +125,7 @@ class TrainingRun:
             if diff is not None:
                 raise ConfigError(f"--resume: {diff}: the config differs from the one {root_dir} was started with")
             previous_meta = json.loads((root_dir / "meta.json").read_text())
-        self.dir = RunDir(name, out=out, root=root, config=config, seed=seed, device=device, resume=resume)
+        super().__init__(name, out=out, root=root, config=config, seed=seed, device=device, resume=resume)
         if previous_meta is not None:
             restart = {
                 "time": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -134,33 +135,16 @@ class TrainingRun:
             meta["resumed"] = list(previous_meta.get("resumed") or []) + [restart]
             meta["end_time"] = None
             meta["status"] = "running"
-            self.dir.meta = meta
-            self.dir._write_meta()
+            self.meta = meta
+            self._write_meta()
             self.resumed = self.has_state()
-        self.ckpt_dir = self.dir.path("checkpoints")
+        self.ckpt_dir = self.path("checkpoints")
         self.ckpt_dir.mkdir(exist_ok=True)
-
-    # -------------------------------------------------------------------------------------------
-    @property
-    def root(self) -> Path:
-        return self.dir.root
 
     @property
     def git_commit_at_start(self) -> str | None:
         """The commit the run started from (``meta.json``), not the one at save time."""
-        return self.dir.meta.get("git_commit")
-
-    def path(self, name: str | Path) -> Path:
-        return self.dir.path(name)
-
-    def write_metrics(self, rows: list[dict], name: str) -> None:
-        self.dir.write_metrics(rows, name)
-
-    def write_json(self, name: str, obj: Any) -> Path:
-        return self.dir.write_json(name, obj)
-
-    def finish(self, **extra: Any) -> None:
-        self.dir.finish(**extra)
+        return self.meta.get("git_commit")
 
     # -------------------------------------------------------------------------------------------
     def save_policy(
@@ -176,7 +160,7 @@ class TrainingRun:
 
     # -------------------------------------------------------------------------------------------
     def state_path(self, name: str = "state.pt") -> Path:
-        return self.dir.path(Path("resume") / name)
+        return self.path(Path("resume") / name)
 
     def has_state(self, name: str = "state.pt") -> bool:
         return (self.root / "resume" / name).is_file()
