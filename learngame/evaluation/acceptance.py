@@ -9,17 +9,63 @@ first checkpoint was trained on), ``name``, ``device``, ``dtype``.
 
 from __future__ import annotations
 
-from dataclasses import replace
+import math
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from learngame.evaluation.config import ComparisonConfig, EntryConfig, EvalSuiteConfig, sampled_suite
 from learngame.evaluation.harness import EvaluationResult, evaluate
 from learngame.evaluation.report import comparisons_table, rate_lines
+from learngame.game.config import StrategySpec
 from learngame.game.events import EVENTS
-from learngame.infra.config import ConfigError
+from learngame.infra.config import ConfigError, at_least
 from learngame.policies.checkpoint import CHECKPOINT, read_header, resolve_checkpoint, training_scenario
 from learngame.strategies.registry import reads_belief
+
+
+@dataclass
+class AcceptanceConfig:
+    """``learngame finetune --evaluate``: paired games of checkpoints against an opponent (and an expert)."""
+
+    opponent: str = "rhc"
+    """The other player's strategy spec (default: the RHC expert of that player)."""
+    opponent_settings: dict[str, Any] = field(default_factory=dict)
+    """Its settings."""
+    expert: str | None = "rhc"
+    """The evaluated player's expert, played on the same scenarios (``None``: skip; pursuer ``rhc`` = P_r,
+    evader ``rhc`` = E_o, ``deceptive`` = E_d)."""
+    expert_settings: dict[str, Any] = field(default_factory=dict)
+    """Its settings."""
+    matched_margin: bool = True
+    """Also play the expert with the trained player's clearance margin (``pursuer_loss.barrier_margin`` /
+    ``evader_loss.barrier_margin`` as the RHC expert's ``margin``): the matched baseline."""
+    K: int = 1
+    """True-rho draws per scenario (draw 0: the scenario's own; the others from ``true_rho``)."""
+    Q: list[float] | None = None
+    """Pursuer's risk weights to evaluate at (each scenario keeps its uncertainty mask, Q = q diag(mask));
+    ``None``: Q sampled from the distribution."""
+    episodes: int = 128
+    """Scenarios per Q value."""
+    seed: int = 3_000_017
+    """Seed of the scenarios and their true rho (independent of training and of ``eval.seed``)."""
+
+    @property
+    def opponent_spec(self) -> StrategySpec:
+        """``opponent`` with ``opponent_settings`` (the YAML keeps the two flat keys)."""
+        return StrategySpec(self.opponent, dict(self.opponent_settings))
+
+    @property
+    def expert_spec(self) -> StrategySpec | None:
+        """``expert`` with ``expert_settings`` (``None``: no expert)."""
+        return None if self.expert is None else StrategySpec(self.expert, dict(self.expert_settings))
+
+    def validate(self, prefix: str = "acceptance") -> None:
+        at_least(self.episodes, 1, f"{prefix}.episodes")
+        at_least(self.K, 1, f"{prefix}.K")
+        for q in self.Q or []:
+            if not (math.isfinite(q) and q >= 0):
+                raise ConfigError(f"{prefix}.Q: every value must be a finite number >= 0, got {q}")
 
 
 def eval_suite(cfg: Any, checkpoints: dict[str, str | Path], player: str) -> EvalSuiteConfig:

@@ -93,6 +93,12 @@ def int64(val: Any, key: str) -> None:
         raise ConfigError(f"{key}: integer out of range (must fit in 64 bits: [-2**63, 2**63)), got {quote(val)}")
 
 
+def at_least(value: int, low: int, key: str) -> None:
+    """``value`` is an integer ``>= low``, else ConfigError naming ``key`` (a check every schema shares)."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ConfigError(f"{key}: must be an integer >= {low}, got {value!r}")
+
+
 def coerce(tp: Any, value: Any, key: str) -> Any:
     """Convert a YAML value to the annotated type ``tp``, raising ConfigError naming ``key``."""
     origin = typing.get_origin(tp)

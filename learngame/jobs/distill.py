@@ -45,7 +45,7 @@ from learngame.evaluation import imitation
 from learngame.evaluation.distillation import evaluate_learned, expert_reference
 from learngame.game.config import DistributionConfig, ScenarioConfig, StrategySpec
 from learngame.game.info import PLAYERS
-from learngame.infra.config import ConfigError, load_config, to_dict
+from learngame.infra.config import ConfigError, at_least, load_config, to_dict
 from learngame.infra.runs import seed_everything
 from learngame.policies.features import policy_input_dim
 from learngame.policies.mlp import HeadingPolicy, PolicyConfig, PolicyStrategy, normalization_stats
@@ -53,7 +53,7 @@ from learngame.policies.schedules import BetaScheduleConfig
 from learngame.training import HEADING_LOSSES, BCLoss, OptimSettings, Panel, TrainingRun, evaluate_split, plot_curves
 from learngame.training.bookkeeping import RunSettings, expert_source_digest, make_logger, restore_rng, rng_state
 from learngame.training.dagger import Aggregate, collect
-from learngame.training.fit import at_least, fit
+from learngame.training.fit import fit
 from learngame.training.samples import dataset_samples, mirrored, save_samples
 
 # ======================================================================================================

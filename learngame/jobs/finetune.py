@@ -52,11 +52,12 @@ from typing import Any
 import torch
 from tensordict import TensorDict
 
+from learngame.evaluation.acceptance import AcceptanceConfig
 from learngame.game.config import DistributionConfig, ScenarioConfig, StrategySpec
 from learngame.game.events import EVENTS
 from learngame.game.info import OTHER, PLAYERS, info_for
 from learngame.game.scenario import dtype_of, sample_params
-from learngame.infra.config import ConfigError, load_config, to_dict
+from learngame.infra.config import ConfigError, at_least, load_config, to_dict
 from learngame.infra.runs import seed_everything
 from learngame.policies.checkpoint import (
     CHECKPOINT,
@@ -87,7 +88,7 @@ from learngame.training import (
     with_true_rho,
 )
 from learngame.training.bookkeeping import RunSettings
-from learngame.training.fit import at_least, check_finite
+from learngame.training.fit import check_finite
 from learngame.training.shac import held_out, make_loss, world
 
 # ======================================================================================================
@@ -129,50 +130,6 @@ class FinetuneEvalConfig:
         at_least(self.every, 1, f"{prefix}.every")
         if self.patience is not None:
             at_least(self.patience, 1, f"{prefix}.patience")
-
-
-@dataclass
-class AcceptanceConfig:
-    """``learngame finetune --evaluate``: paired games of checkpoints against an opponent (and an expert)."""
-
-    opponent: str = "rhc"
-    """The other player's strategy spec (default: the RHC expert of that player)."""
-    opponent_settings: dict[str, Any] = field(default_factory=dict)
-    """Its settings."""
-    expert: str | None = "rhc"
-    """The evaluated player's expert, played on the same scenarios (``None``: skip; pursuer ``rhc`` = P_r,
-    evader ``rhc`` = E_o, ``deceptive`` = E_d)."""
-    expert_settings: dict[str, Any] = field(default_factory=dict)
-    """Its settings."""
-    matched_margin: bool = True
-    """Also play the expert with the trained player's clearance margin (``pursuer_loss.barrier_margin`` /
-    ``evader_loss.barrier_margin`` as the RHC expert's ``margin``): the matched baseline."""
-    K: int = 1
-    """True-rho draws per scenario (draw 0: the scenario's own; the others from ``true_rho``)."""
-    Q: list[float] | None = None
-    """Pursuer's risk weights to evaluate at (each scenario keeps its uncertainty mask, Q = q diag(mask));
-    ``None``: Q sampled from the distribution."""
-    episodes: int = 128
-    """Scenarios per Q value."""
-    seed: int = 3_000_017
-    """Seed of the scenarios and their true rho (independent of training and of ``eval.seed``)."""
-
-    @property
-    def opponent_spec(self) -> StrategySpec:
-        """``opponent`` with ``opponent_settings`` (the YAML keeps the two flat keys)."""
-        return StrategySpec(self.opponent, dict(self.opponent_settings))
-
-    @property
-    def expert_spec(self) -> StrategySpec | None:
-        """``expert`` with ``expert_settings`` (``None``: no expert)."""
-        return None if self.expert is None else StrategySpec(self.expert, dict(self.expert_settings))
-
-    def validate(self, prefix: str = "acceptance") -> None:
-        at_least(self.episodes, 1, f"{prefix}.episodes")
-        at_least(self.K, 1, f"{prefix}.K")
-        for q in self.Q or []:
-            if not (math.isfinite(q) and q >= 0):
-                raise ConfigError(f"{prefix}.Q: every value must be a finite number >= 0, got {q}")
 
 
 @dataclass

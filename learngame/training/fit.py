@@ -23,7 +23,7 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 
-from learngame.infra.config import ConfigError
+from learngame.infra.config import ConfigError, at_least
 
 SCHEDULES = ("constant", "cosine", "step")
 
@@ -43,12 +43,6 @@ def check_finite(loss: torch.Tensor, params, where: str, hint: str | Callable[[]
         raise NonFiniteError(f"{where}: {what}; training stopped before the update, no checkpoint of this round"
                              f" was written{hint() if callable(hint) else hint}")
     return norm
-
-
-def at_least(value: int, low: int, key: str) -> None:
-    """Config check shared by the trainers: ``value`` is an integer ``>= low``, else ConfigError naming ``key``."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise ConfigError(f"{key}: must be an integer >= {low}, got {value!r}")
 
 
 @dataclass
