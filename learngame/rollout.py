@@ -9,7 +9,7 @@ keeps is chosen by a :class:`Record`; by default only the final referee state.
 Built on it:
 
 - :func:`learngame.simulate.simulate` (dense ``[B, T + 1]`` trajectories, :meth:`Rollout.frames`),
-- ``learngame/jobs/distill.py:rollout_relabel`` (DAgger's :class:`ExpertMixture`),
+- ``learngame/training/dagger.py:rollout_relabel`` (DAgger's :class:`ExpertMixture`),
 - ``learngame/jobs/generate.py:rollout_chunk`` (both players' decisions with the expert's extras),
 - :mod:`learngame.evaluation` (many pairings in one batch through :class:`RowSplit`, with a
   pursuer *view* for per-pairing risk weights and the informed oracle).
