@@ -18,6 +18,7 @@ import datetime as _dt
 import json
 import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,48 @@ from learngame.infra.runs import RunDir, _jsonable, git_commit
 
 IGNORED_ON_RESUME = ("progress", "logger", "tensorboard")
 """Config keys a resumed run may change (they do not affect any number)."""
+DTYPES = ("float32", "float64")
+
+
+@dataclass
+class RunSettings:
+    """The settings every training job shares (the base of ``DistillConfig`` and ``FinetuneConfig``): how a run is
+    named, seeded, placed and reported; none of them is the algorithm's."""
+
+    name: str = "run"
+    """Run name (the run folder is ``runs/<name>-<timestamp>`` unless ``--out`` is given)."""
+    seed: int = 0
+    """Seed of every random draw (scenarios, splits, initialisation, minibatches, true rho with its own stream)."""
+    device: str = "cpu"
+    """Torch device of the simulation and the training."""
+    dtype: str = "float64"
+    """Simulation dtype (the networks train in float32 / keep their checkpoint dtype)."""
+    logger: str = "csv"
+    """Scalar logger through torchrl's interface: csv (``<run>/logs``), tensorboard (``<run>/tensorboard``), mlflow,
+    wandb or none (:func:`make_logger`)."""
+    tensorboard: bool = False
+    """Legacy switch: ``true`` selects ``logger: tensorboard``."""
+    plots: bool = True
+    """Write the learning-curve figures."""
+    progress: bool = False
+    """Show progress bars (and a line per round on stderr)."""
+
+    def validate_run(self) -> None:
+        """The shared fields' checks (one line naming the key)."""
+        if self.dtype not in DTYPES:
+            raise ConfigError(f"dtype: must be float32 or float64, got {self.dtype!r}")
+        validate_logger(self.logger)
+
+
+def rng_state(generator: torch.Generator) -> dict[str, torch.Tensor]:
+    """The run's random state for ``resume/``: its generator and torch's global RNG."""
+    return {"generator": generator.get_state(), "torch": torch.get_rng_state()}
+
+
+def restore_rng(generator: torch.Generator, state: dict[str, torch.Tensor]) -> None:
+    """Undo :func:`rng_state`: the resumed run draws what the uninterrupted one would have."""
+    generator.set_state(state["generator"])
+    torch.set_rng_state(state["torch"])
 
 
 def expert_source_digest() -> str:
@@ -60,8 +103,9 @@ def _first_difference(a: Any, b: Any, prefix: str = "") -> str | None:
     return None if a == b else (prefix or "<config>")
 
 
-class TrainingRun:
-    """The run directory of one training run (see the module docstring)."""
+class TrainingRun(RunDir):
+    """The run directory of one training run: a :class:`RunDir` plus ``checkpoints/`` and ``resume/`` (see the
+    module docstring)."""
 
     def __init__(
         self, name: str, config: Any, *, out: str | Path | None = None, root: str | Path = "runs", seed: int | None = None,
@@ -81,7 +125,7 @@ class TrainingRun:
             if diff is not None:
                 raise ConfigError(f"--resume: {diff}: the config differs from the one {root_dir} was started with")
             previous_meta = json.loads((root_dir / "meta.json").read_text())
-        self.dir = RunDir(name, out=out, root=root, config=config, seed=seed, device=device, resume=resume)
+        super().__init__(name, out=out, root=root, config=config, seed=seed, device=device, resume=resume)
         if previous_meta is not None:
             restart = {
                 "time": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -91,33 +135,16 @@ class TrainingRun:
             meta["resumed"] = list(previous_meta.get("resumed") or []) + [restart]
             meta["end_time"] = None
             meta["status"] = "running"
-            self.dir.meta = meta
-            self.dir._write_meta()
+            self.meta = meta
+            self._write_meta()
             self.resumed = self.has_state()
-        self.ckpt_dir = self.dir.path("checkpoints")
+        self.ckpt_dir = self.path("checkpoints")
         self.ckpt_dir.mkdir(exist_ok=True)
-
-    # -------------------------------------------------------------------------------------------
-    @property
-    def root(self) -> Path:
-        return self.dir.root
 
     @property
     def git_commit_at_start(self) -> str | None:
         """The commit the run started from (``meta.json``), not the one at save time."""
-        return self.dir.meta.get("git_commit")
-
-    def path(self, name: str | Path) -> Path:
-        return self.dir.path(name)
-
-    def write_metrics(self, rows: list[dict], name: str) -> None:
-        self.dir.write_metrics(rows, name)
-
-    def write_json(self, name: str, obj: Any) -> Path:
-        return self.dir.write_json(name, obj)
-
-    def finish(self, **extra: Any) -> None:
-        self.dir.finish(**extra)
+        return self.meta.get("git_commit")
 
     # -------------------------------------------------------------------------------------------
     def save_policy(
@@ -133,7 +160,7 @@ class TrainingRun:
 
     # -------------------------------------------------------------------------------------------
     def state_path(self, name: str = "state.pt") -> Path:
-        return self.dir.path(Path("resume") / name)
+        return self.path(Path("resume") / name)
 
     def has_state(self, name: str = "state.pt") -> bool:
         return (self.root / "resume" / name).is_file()
