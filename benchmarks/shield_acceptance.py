@@ -77,7 +77,7 @@ def figures(res, folder: Path, per_player: int = 1) -> list[str]:
     """Episodes where the shield changed the outcome (its own collision avoided), without and with it."""
     from learngame.evaluation.shield_report import SUFFIX
     from learngame.game.events import Outcome
-    from learngame.plots import episode_figure
+    from learngame.plotting.scene import episode_figure
     from learngame.rollout import Record, rollout
 
     written: list[str] = []

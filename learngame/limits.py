@@ -226,7 +226,7 @@ def check_evaluate(suite: Any, pursuers: list[str] | None = None, evaders: list[
 
     ps = [parse_entry(s, "pursuer") for s in pursuers] if pursuers else list(suite.pursuers)
     es = [parse_entry(s, "evader") for s in evaders] if evaders else list(suite.evaders)
-    from learngame.paper import get_case, load_case_config
+    from learngame.paper.cases import get_case, load_case_config
 
     sc = suite.scenarios
     n_scen = len(sc.paper_cases) + sc.sampled

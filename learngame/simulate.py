@@ -9,10 +9,10 @@ from learngame.game.events import Outcome
 from learngame.game.info import PLAYERS
 from learngame.game.referee import STATE_KEYS, check_strategy_action
 from learngame.infra.threads import small_tensor_threads
-from learngame.rollout import Record, max_steps, rollout
+from learngame.rollout import Record, Rollout, max_steps, rollout
 from learngame.strategies.base import Strategy
 
-__all__ = ["act_running", "max_steps", "simulate", "summarize"]
+__all__ = ["RECORD", "act_running", "max_steps", "simulate", "summarize", "trajectory"]
 
 
 def act_running(strategy: Strategy, info: TensorDict, rows: torch.Tensor | None) -> TensorDict:
@@ -46,6 +46,10 @@ LOOKAHEADS = (("pursuer", "lookahead", "lookahead_p"), ("evader", "lookahead", "
 """(player, strategy output, trajectory key) of the plans kept for the paper's figures."""
 
 
+RECORD = Record(state=True, outputs=PLAYERS)
+"""What :func:`simulate` keeps of every decision: the referee state and both strategies' outputs."""
+
+
 @small_tensor_threads()
 def simulate(
     params: TensorDict,
@@ -60,10 +64,16 @@ def simulate(
     Returns a TensorDict of batch ``[B, T + 1]`` (time along dim 1) with the referee state, the nominal
     obstacle ``x_w_nom``, the commands ``u, v`` applied from each sample (zeros after the end) and, when
     the strategies expose them, ``lookahead_p``/``lookahead_e`` (each player's own plan) and the
-    pursuer's prediction of the evader, ``lookahead_pe``. One :func:`learngame.rollout.rollout`.
+    pursuer's prediction of the evader, ``lookahead_pe``. One :func:`learngame.rollout.rollout`; a caller
+    that also wants its latency and the strategies' other outputs plays ``rollout(..., record=RECORD)``
+    itself and calls :func:`trajectory`.
     """
-    res = rollout(params, pursuer, evader, mode=mode, progress=progress,
-                  record=Record(state=True, outputs=PLAYERS))
+    res = rollout(params, pursuer, evader, mode=mode, progress=progress, record=RECORD)
+    return trajectory(res, record_lookahead)
+
+
+def trajectory(res: Rollout, record_lookahead: bool = True) -> TensorDict:
+    """The dense trajectory of :func:`simulate` from a rollout that kept :data:`RECORD` (or more)."""
     dense = res.frames()
     traj = dense.select(*STATE_KEYS, "x_w_nom")
     traj["u"], traj["v"] = dense["pursuer", "action"], dense["evader", "action"]

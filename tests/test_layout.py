@@ -23,15 +23,15 @@ PACKAGES = ("learngame",)
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("learngame.infra",),  # knows nothing of the game: YAML engine, files, runs, digests, threads, backends
     ("learngame.game",),  # the paper's math, information sets, scenarios, the game's schemas
-    ("learngame.data",),  # expert datasets: storage rules, reading, the seed of every independent stream
+    ("learngame.data", "learngame.plotting"),  # expert datasets; every figure (draws what it is handed)
     ("learngame.strategies.base",),  # the Strategy interface and the belief-free baselines
     ("learngame.experts", "learngame.policies"),  # the RHC solvers; the learned policies (independent)
     ("learngame.rollout",),  # the one rollout engine
     ("learngame.shield",),  # the safety shield (wraps a strategy, plays through the rollout's latency)
     ("learngame.simulate",),  # closed-loop simulation on the rollout
     ("learngame.strategies",),  # the registry: every strategy above by name
-    ("learngame.envs", "learngame.plots"),  # torchrl / gymnasium / PettingZoo views; figures
-    ("learngame.paper",),  # the paper's cases
+    ("learngame.envs",),  # torchrl / gymnasium / PettingZoo views
+    ("learngame.paper",),  # the paper's cases, their variants, tables and runner
     ("learngame.evaluation",),  # the one evaluation path
     ("learngame.training",),  # losses, fit loop, differentiable rollouts, run bookkeeping
     ("learngame.limits",),  # work bounds of the commands
@@ -179,6 +179,11 @@ def test_imports_only_go_down():
     ("learngame.jobs.distill", "from learngame.jobs.generate import chunk_seed\n", "independent"),  # job -> job
     ("learngame.rollout", "from learngame.progress import say\n", "no such module"),
     ("learngame.cli", "    from learngame import runs\n", "no such module"),  # runs moved to learngame.infra
+    ("learngame.plotting.scene", "from learngame.simulate import simulate\n", "upward"),  # plotting plays nothing
+    ("learngame.plotting.evaluation", "    from learngame.evaluation.harness import evaluate\n", "upward"),
+    ("learngame.plotting.style", "from learngame.data import records\n", "independent"),
+    ("learngame.paper.run", "    from learngame.evaluation import report\n", "upward"),
+    ("learngame.commands.simulate", "    from learngame.plots import game_label\n", "no such module"),  # moved
 ])
 def test_an_upward_import_fails(module, line, message):
     sources = read_sources()

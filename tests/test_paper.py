@@ -1,4 +1,4 @@
-"""The paper-reproduction cases (Sec. 5): configs read from the text, case table, runner and command."""
+"""learngame.paper (Sec. 5): configs read from the text, case table, variants, tables, runner and command."""
 
 from __future__ import annotations
 
@@ -12,19 +12,10 @@ import yaml
 
 from learngame.cli import main
 from learngame.infra.config import ConfigError
-from learngame.paper import (
-    CASES,
-    CONFIG_DIR,
-    Instrumented,
-    doc_markers,
-    get_case,
-    load_case_config,
-    markdown_table,
-    run_case,
-    select_cases,
-    snapshot_times,
-    update_doc,
-)
+from learngame.infra.docblocks import doc_markers as _markers
+from learngame.paper.cases import CASES, CONFIG_DIR, get_case, load_case_config, select_cases, snapshot_times
+from learngame.paper.run import run_case
+from learngame.paper.tables import DOC_TOOL, markdown_table
 from learngame.strategies.base import PurePursuit
 
 REPO = Path(__file__).resolve().parent.parent
@@ -35,6 +26,10 @@ BASELINES = [
 
 def cfg(name: str):
     return load_case_config(get_case(name))
+
+
+def doc_markers(tag: str = "main") -> tuple[str, str]:
+    return _markers(DOC_TOOL, tag)
 
 
 def test_config_dir_is_the_repository_folder():
@@ -151,11 +146,11 @@ def test_one_outcome_vocabulary():
     """The paper's cases, the table and simulate all use the referee's outcome names."""
     from learngame.game.events import EVENTS, Outcome
     from learngame.game.scenario import scenario_params
-    from learngame.paper import OUTCOMES, PAPER_WORDING
-    from learngame.plots import game_label
+    from learngame.paper.cases import PAPER_WORDING
+    from learngame.plotting.scene import game_label
 
     assert [Outcome.name_of(i) for i in range(5)] == ["running", *EVENTS]
-    assert OUTCOMES == EVENTS and set(PAPER_WORDING) == set(EVENTS)
+    assert set(PAPER_WORDING) == set(EVENTS)
     assert PAPER_WORDING["timeout"] == "stuck in a local minimum"
     for c in CASES:
         assert c.paper_outcome in EVENTS, c.name
@@ -197,42 +192,30 @@ def test_timeout_and_stall_ratio():
 
 
 class _WithStats(PurePursuit):
+    """Pure pursuit that reports solver-like diagnostics in its output, as the RHC experts do."""
+
     def act(self, info):
         out = super().act(info)
-        self.last_stats = {"sweeps": torch.tensor([3]), "converged": torch.tensor([True])}
+        B = info.batch_size[0]
+        out["sweeps"], out["converged"] = torch.full((B,), 3), torch.ones(B, dtype=torch.bool)
         return out
 
 
-def test_instrumented_reads_last_stats():
-    from learngame.game.scenario import scenario_params
-    from learngame.paper import _first_key
-    from learngame.simulate import simulate
-    from learngame.strategies.base import Flee
+def test_the_runner_reads_diagnostics_and_latency_from_the_rollout(monkeypatch):
+    """Sweeps and convergence come from the strategies' recorded outputs, decision times from the engine's
+    Latency: one entry per decision; a strategy without diagnostics gives none."""
+    import learngame.paper.run as run
 
-    c = cfg("DOC_colli")
-    params = scenario_params(c.scenario, 1)
-    p, e = Instrumented(_WithStats()), Instrumented(Flee())
-    assert p.player == "pursuer" and e.player == "evader"
-    simulate(params, p, e)
-    assert len(p.wall) == len(p.stats) == 16 and e.stats == []
-    assert _first_key(p, ("sweeps",)) == [3.0] * 16
-    assert _first_key(p, ("converged",)) == [1.0] * 16
-
-
-def test_update_doc_replaces_only_the_marked_block(tmp_path):
-    doc = tmp_path / "d.md"
-    b1, e1 = doc_markers("main")
-    b2, e2 = doc_markers("continuous")
-    doc.write_text(f"# Title\n\nintro\n\n{b1}\nold\n{e1}\n\nmiddle\n\n{b2}\nkeep\n{e2}\n\nanalysis\n")
-    update_doc(doc, "| new |")
-    text = doc.read_text()
-    assert "old" not in text and "| new |" in text and "keep" in text
-    assert text.startswith("# Title\n\nintro\n\n") and text.endswith(f"{e2}\n\nanalysis\n")
-    update_doc(doc, "cont", tag="continuous")
-    assert "keep" not in doc.read_text() and f"{b2}\ncont\n{e2}" in doc.read_text()
-    fresh = tmp_path / "e.md"
-    update_doc(fresh, "x")
-    assert fresh.read_text() == f"{b1}\nx\n{e1}\n"
+    real = run.make_strategy
+    monkeypatch.setattr(run, "make_strategy", lambda player, *a, **k: _WithStats() if player == "pursuer"
+                        else real(player, *a, **k))
+    res = run_case(get_case("DOC_colli"), BASELINES)
+    assert res.outcome == "pursuer_collision" and res.decisions == 16
+    assert res.sweeps_pursuer == [3.0] * 16 and res.converged_pursuer == [1.0] * 16
+    assert res.sweeps_evader == [] and res.violation_pursuer == []
+    assert len(res.wall_pursuer) == len(res.wall_evader) == 16 and all(w > 0 for w in res.wall_pursuer)
+    row = res.row()
+    assert row["sweeps_pursuer_mean"] == 3.0 and row["sweeps_evader_mean"] is None and row["wall_ms_pursuer_median"] > 0
 
 
 def test_markdown_table_row():
@@ -284,7 +267,7 @@ def test_command_rejects_unknown_case(tmp_path, capsys):
 
 
 def test_parameter_table_reflects_the_configs():
-    from learngame.paper import parameter_table
+    from learngame.paper.tables import parameter_table
 
     lines = {ln.split("|")[1].strip(): ln for ln in parameter_table().splitlines() if ln.startswith("| D")}
     assert set(lines) == {c.name for c in CASES}
@@ -311,7 +294,7 @@ def test_horizon_relative_time_keeps_the_nominal_obstacle():
     from tensordict import TensorDict
 
     from learngame.game.dynamics import nominal_obstacle
-    from learngame.paper import HorizonRelativeTime
+    from learngame.strategies.wrappers import HorizonRelativeTime
 
     seen = {}
 
@@ -335,8 +318,10 @@ def test_horizon_relative_time_keeps_the_nominal_obstacle():
 
 
 def test_variants_are_well_formed():
-    from learngame.paper import VARIANTS, select_variants
+    from learngame.paper.variants import VARIANTS_FILE, select_variants, shipped_variants
 
+    VARIANTS = shipped_variants()
+    assert VARIANTS_FILE.is_file() and len(VARIANTS) == 17 and len({v.label for v in VARIANTS}) == 17
     for v in VARIANTS:
         load_case_config(get_case(v.case), v.overrides)  # every override is a valid key
     assert [v.label for v in select_variants("nd3_rel,lm_alt")] == ["nd3_rel", "lm_alt"]
@@ -346,8 +331,33 @@ def test_variants_are_well_formed():
     assert (alt.scenario.x_e0, alt.scenario.x_w0) == ((3.0, 0.0), (2.0, 1.15))
 
 
-def test_cli_case_list_matches_the_case_table():
-    from learngame import paper
-    from learngame.commands import reproduce_paper
+def test_variant_files_are_typed(tmp_path):
+    """A variants file is read through the typed-YAML engine: a bad key, case or type is one line naming it."""
+    from learngame.paper.variants import load_variants, select_variants
 
-    assert reproduce_paper.CASE_NAMES == paper.CASE_NAMES
+    good = tmp_path / "v.yaml"
+    good.write_text("variants:\n  - {label: a, case: DOC_colli, overrides: ['scenario.Q=1'], relative_time: true}\n")
+    (v,) = load_variants(good)
+    assert (v.label, v.case, v.overrides, v.relative_time, v.question) == ("a", "DOC_colli", ("scenario.Q=1",), True, "")
+    assert select_variants("a", (v,)) == [v]
+    for text, key in [("variants:\n  - {label: a, case: DOC_colli, colour: red}\n", "variants[0].colour: unknown key"),
+                      ("variants:\n  - {label: a, case: Fig9}\n", "variants[0].case: unknown case"),
+                      ("variants:\n  - {label: a, case: DOC_colli, relative_time: 2}\n", "variants[0].relative_time"),
+                      ("variants:\n  - {label: a, case: DOC_colli}\n  - {label: a, case: DOC_colli}\n",
+                       "variants[1].label: 'a' is given twice")]:
+        good.write_text(text)
+        with pytest.raises(ConfigError, match=key.replace("[", r"\[").replace("]", r"\]")):
+            load_variants(good)
+
+
+def test_the_case_table_loads_without_torch():
+    """The CLI checks --cases against the one case table before torch is imported."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom learngame.commands import reproduce_paper\nfrom learngame.paper import cases, variants\n"
+            "variants.shipped_variants()\n"
+            "assert reproduce_paper.CASE_NAMES is cases.CASE_NAMES\nprint('torch' in sys.modules)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "False"

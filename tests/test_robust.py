@@ -23,6 +23,7 @@ import pytest
 import torch
 
 import learngame.data.store as store
+import learngame.infra.docblocks as docblocks
 import learngame.infra.fsutil as fs
 import learngame.jobs.generate as gen
 from learngame.cli import main
@@ -147,11 +148,11 @@ def test_doc_writes_only_between_its_markers(tmp_path, capsys):
     # with the markers only the block changes
     b, e = "<!-- BEGIN evaluate: report -->", "<!-- END evaluate: report -->"
     readme.write_text(f"# My project\n\n{b}\nold\n{e}\n\nhand-written\n")
-    fs.write_marked_block(readme, b, e, "new report")
+    docblocks.write_marked_block(readme, b, e, "new report")
     assert readme.read_text() == f"# My project\n\n{b}\nnew report\n{e}\n\nhand-written\n"
     readme.write_text(f"{e}\n{b}\n")
     with pytest.raises(ValueError, match="must appear once each, in this order"):
-        fs.write_marked_block(readme, b, e, "x")
+        docblocks.write_marked_block(readme, b, e, "x")
 
 
 def test_generate_overwrite_replaces_a_dataset_but_not_one_being_written(dataset, tmp_path, capsys):
@@ -574,42 +575,6 @@ def test_help_is_plain_text(capsys):
         main(["--help"])
     out = capsys.readouterr().out
     assert "``" not in out and ":mod:" not in out and "compile" in out
-
-
-def test_tradeoff_labels_stay_inside_their_panel(tmp_path):
-    from types import SimpleNamespace
-
-    from learngame.evaluation import figures as F
-    from learngame.evaluation.config import EntryConfig
-    from learngame.plots import _new_figure
-
-    qs = [0.0, 1.0, 2.0]
-    entries = {"pursuer": {f"rhc (Q={q})": SimpleNamespace(config=EntryConfig(strategy="rhc", Q=q), spec="rhc")
-                           for q in qs}, "evader": {"flee": None, "rhc": None}}
-
-    def metric(lb, e):  # Q=2 sits at the top right corner of the panel
-        q = float(lb.split("=")[1].rstrip(")"))
-        r, c = 0.02 + 0.14 * q, 0.6 + 0.2 * q
-        return {"pursuer_collision_rate": r, "pursuer_collision_lo": r - 0.01, "pursuer_collision_hi": r + 0.01,
-                "capture_rate": c, "capture_lo": c - 0.02, "capture_hi": min(1.0, c + 0.02)}
-
-    result = SimpleNamespace(entries=entries, metric=metric, index=lambda lb, e: 0)
-    figs = []
-    real = F._save
-    F._save = lambda fig, path: figs.append(fig) or real(fig, path)
-    try:
-        assert F.tradeoff(result, tmp_path / "t.png") is not None
-    finally:
-        F._save = real
-    fig = figs[0]
-    renderer = fig.canvas.get_renderer()
-    for ax in fig.axes:
-        box = ax.get_window_extent(renderer)
-        for t in ax.texts:
-            tb = t.get_window_extent(renderer)
-            assert box.x0 - 1 <= tb.x0 and tb.x1 <= box.x1 + 1 and box.y0 - 1 <= tb.y0 and tb.y1 <= box.y1 + 1, \
-                (t.get_text(), tb, box)
-    assert _new_figure  # the module's figure factory (the test draws through it)
 
 
 def test_numba_compiles_are_announced_with_heartbeats(monkeypatch):

@@ -1,6 +1,6 @@
 """``learngame rcs-field``: contour plot of the RCS norm ``||S_gamma||`` around the nominal obstacle (Fig. RCS_norm).
 
-The field is evaluated by :func:`learngame.plots.rcs_norm_field` (which calls
+The field is evaluated by :func:`learngame.plotting.rcs.rcs_norm_field` (which calls
 :func:`learngame.game.sensitivity.pursuer_rcs` on a batched grid) for the scenario of ``--config`` at
 time ``--t``. ``--compare`` draws the paper's two panels: both velocity components uncertain vs only
 the first one; ``--models`` picks arbitrary models, e.g. ``--models "rho_1,rho_2;rho_1;rho_2"``.
@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     out = claim_from_args(args, "rcs-field")
 
     from learngame.infra.runs import RunDir
-    from learngame.plots import compare_models, plot_rcs_field, rcs_norm_field
+    from learngame.plotting.rcs import compare_models, plot_rcs_field, rcs_norm_field
 
     if args.compare:
         models = compare_models(cfg.scenario)

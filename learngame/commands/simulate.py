@@ -158,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
     from learngame.game.scenario import dtype_of, sample_params, scenario_params
     from learngame.infra.config import check_device
     from learngame.infra.runs import RunDir, save_trajectory, seed_everything
-    from learngame.plots import game_label
+    from learngame.plotting.scene import game_label
     from learngame.simulate import simulate, summarize
     from learngame.strategies.registry import make_strategy
 
@@ -187,7 +187,7 @@ def run(args: argparse.Namespace) -> int:
     games = game_label(cfg.pursuer.strategy, cfg.evader.strategy, params, k)
     figures = []
     if not args.no_figures:
-        from learngame.plots import episode_gif, plot_episode, plot_snapshots
+        from learngame.plotting.scene import episode_gif, plot_episode, plot_snapshots
 
         t_end = rows[k]["t_end"]
         times = snapshot_times or default_snapshot_times(t_end)

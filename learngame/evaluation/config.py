@@ -132,7 +132,7 @@ class ScenarioSetConfig:
     """Distribution of the sampled scenarios (default: the shipped policies' training distribution)."""
 
     def validate(self, prefix: str = "scenarios") -> None:
-        from learngame.paper import CASE_NAMES
+        from learngame.paper.cases import CASE_NAMES
 
         for i, name in enumerate(self.paper_cases):
             if name not in CASE_NAMES:

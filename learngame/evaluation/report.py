@@ -12,22 +12,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from learngame.evaluation import figures as F
 from learngame.evaluation import shield_report as SR
+from learngame.evaluation.cells import num, rate_ci
 from learngame.evaluation.metrics import OUTCOME_NAMES
 from learngame.game.info import PLAYERS
+from learngame.plotting import evaluation as F
 
 SHORT = {"capture": "capture", "pursuer_collision": "P collision", "evader_collision": "E collision", "timeout": "timeout"}
-
-
-def _f(x: Any, digits: int = 2) -> str:
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "n/a"
-    return f"{x:.{digits}f}"
-
-
-def _ci(m: dict, name: str, digits: int = 2) -> str:
-    return f"{_f(m[name + '_rate'], digits)} [{_f(m[name + '_lo'], digits)}, {_f(m[name + '_hi'], digits)}]"
 
 
 def _diff(d: dict, key: str, digits: int = 2, note: str | None = None) -> str:
@@ -70,10 +61,10 @@ def comparisons_table(rows_in: list[dict]) -> str:
     rows = []
     for c in rows_in:
         cells = [f"{c['a']} - {c['b']}", c["opponent"],
-                 f"{_f(c['agreement'])} [{_f(c['agreement_lo'])}, {_f(c['agreement_hi'])}]"]
+                 f"{num(c['agreement'])} [{num(c['agreement_lo'])}, {num(c['agreement_hi'])}]"]
         for name in OUTCOME_NAMES:
             cells.append(c[name + "_note"] or f"{_diff(c, name + '_diff')}<br>p = {_p(c[name + '_p'])}")
-        cells.append(f"{c['both_captured']}: {_f(c['capture_time_rel_diff_median'], 3)}")
+        cells.append(f"{c['both_captured']}: {num(c['capture_time_rel_diff_median'], 3)}")
         rows.append(cells)
     return _table(["a - b", "opponent", "outcome agreement", "capture", "P collision", "E collision", "timeout",
                    "both captured: median (t_a - t_b)/t_b"], rows)
@@ -93,7 +84,7 @@ def claim_cells(c: dict) -> dict[str, str]:
 
 
 def _risk(m: dict) -> str:
-    return f"{_f(m['risk_mean'], 3)} [{_f(m['risk_lo'], 3)}, {_f(m['risk_hi'], 3)}]"
+    return f"{num(m['risk_mean'], 3)} [{num(m['risk_lo'], 3)}, {num(m['risk_hi'], 3)}]"
 
 
 def claims_table(claims: list[dict]) -> str:
@@ -235,7 +226,7 @@ def markdown(result, figs: dict[str, Any], command: str, fig_prefix: str = "") -
             row = [p]
             for e in es:
                 k = result.index(p, e)
-                row.append(_ci(result.metrics[k], name) if k is not None else "")
+                row.append(rate_ci(result.metrics[k], name) if k is not None else "")
             rows.append(row)
         out += [f"**{SHORT[name]} rate** (rows: pursuer, columns: evader)", "", _table(["pursuer \\ evader"] + es, rows), ""]
     if "rates" in figs:
@@ -273,7 +264,7 @@ def markdown(result, figs: dict[str, Any], command: str, fig_prefix: str = "") -
             out.append(_table(["a - b", "opponent", "episodes (both evaders survive)", "P collision a vs b",
                                "difference [95%]", "McNemar p"],
                               [[f"{c['a']} - {c['b']}", c["opponent"], str(c["survived_both"]),
-                                f"{_f(c['pursuer_collision_survived_a'])} vs {_f(c['pursuer_collision_survived_b'])}",
+                                f"{num(c['pursuer_collision_survived_a'])} vs {num(c['pursuer_collision_survived_b'])}",
                                 _diff(c, "pursuer_collision_survived_diff", note="pursuer_collision_survived_note"),
                                 _p(c["pursuer_collision_survived_p"])] for c in surv]))
             out.append("")
@@ -284,8 +275,8 @@ def markdown(result, figs: dict[str, Any], command: str, fig_prefix: str = "") -
                 "nearer the obstacle. The **net gain** subtracts the informed pursuer's own gain (the same strategy "
                 "told the true rho: what deception adds beyond playing near the obstacle), a difference of "
                 "differences with a cluster-robust 95% t interval over scenarios.", ""]
-        rows = [[d["pursuer"], f"{d['deceptive']} vs {d['original']}", _f(d["pursuer_collision_deceptive"]),
-                 _f(d["pursuer_collision_original"]), _diff(d, "gain", note="gain_note"), _p(d["gain_p"]),
+        rows = [[d["pursuer"], f"{d['deceptive']} vs {d['original']}", num(d["pursuer_collision_deceptive"]),
+                 num(d["pursuer_collision_original"]), _diff(d, "gain", note="gain_note"), _p(d["gain_p"]),
                  d.get("informed", "") or "",
                  _diff(d, "informed_gain") if "informed_gain" in d else "",
                  (d["net_gain_note"] or _diff(d, "net_gain")) if "net_gain" in d else "",
@@ -301,10 +292,10 @@ def markdown(result, figs: dict[str, Any], command: str, fig_prefix: str = "") -
                 "The informed oracle (nominal obstacle velocity = the true rho) minus the pursuer on the same episodes. "
                 "An informed entry with `Q = 0` no longer hedges against an uncertainty he does not have.", ""]
         rows = [[d["pursuer"], d["informed"], d["evader"],
-                 f"{_f(d['capture_base'])} -> {_f(d['capture_informed'])}", _diff(d, "capture_value", note="capture_note"),
-                 _p(d["capture_p"]), f"{_f(d['pursuer_collision_base'])} -> {_f(d['pursuer_collision_informed'])}",
+                 f"{num(d['capture_base'])} -> {num(d['capture_informed'])}", _diff(d, "capture_value", note="capture_note"),
+                 _p(d["capture_p"]), f"{num(d['pursuer_collision_base'])} -> {num(d['pursuer_collision_informed'])}",
                  _diff(d, "pursuer_collision_value", note="pursuer_collision_note"), _p(d["pursuer_collision_p"]),
-                 f"{_f(d['capture_time_median_base'])} -> {_f(d['capture_time_median_informed'])}"]
+                 f"{num(d['capture_time_median_base'])} -> {num(d['capture_time_median_informed'])}"]
                 for d in result.information]
         out.append(_table(["pursuer", "informed", "evader", "capture", "capture gain [95%]", "McNemar p", "P collision",
                            "P collision change [95%]", "McNemar p", "median capture time (s)"], rows))
@@ -323,8 +314,8 @@ def markdown(result, figs: dict[str, Any], command: str, fig_prefix: str = "") -
                     if k is None:
                         continue
                     m = result.metrics[k]
-                    rows.append([lb, e, _ci(m, "capture"), _ci(m, "pursuer_collision"), _risk(m),
-                                 _f(m["min_clearance_p_median"])])
+                    rows.append([lb, e, rate_ci(m, "capture"), rate_ci(m, "pursuer_collision"), _risk(m),
+                                 num(m["min_clearance_p_median"])])
         out.append(_table(["pursuer", "evader", "capture", "P collision", "mean RCS exposure", "median min clearance P"], rows))
         out.append("")
     out += ["## Every pairing", "",
@@ -334,11 +325,11 @@ def markdown(result, figs: dict[str, Any], command: str, fig_prefix: str = "") -
             "obstacle (mean, cluster-robust 95% t interval over scenarios).", ""]
     rows = []
     for m in result.metrics:
-        rows.append([m["pursuer"], m["evader"]] + [_ci(m, n) for n in OUTCOME_NAMES] + [
-            f"{_f(m['capture_time_median'])} [{_f(m['capture_time_q25'])}, {_f(m['capture_time_q75'])}]",
-            _f(m["pursuer_collision_time_median"]),
-            f"{_f(m['min_clearance_p_median'])} / {_f(m['min_clearance_p_min'])}",
-            f"{_f(m['min_clearance_e_median'])} / {_f(m['min_clearance_e_min'])}", _risk(m)])
+        rows.append([m["pursuer"], m["evader"]] + [rate_ci(m, n) for n in OUTCOME_NAMES] + [
+            f"{num(m['capture_time_median'])} [{num(m['capture_time_q25'])}, {num(m['capture_time_q75'])}]",
+            num(m["pursuer_collision_time_median"]),
+            f"{num(m['min_clearance_p_median'])} / {num(m['min_clearance_p_min'])}",
+            f"{num(m['min_clearance_e_median'])} / {num(m['min_clearance_e_min'])}", _risk(m)])
     out.append(_table(["pursuer", "evader", "capture", "P collision", "E collision", "timeout", "capture time",
                        "P collision time (median, s)", "clearance P", "clearance E", "RCS exposure"], rows))
     out.append("")
@@ -352,7 +343,7 @@ def markdown(result, figs: dict[str, Any], command: str, fig_prefix: str = "") -
         if "latency" in figs:
             out += [f"![latency]({fig_prefix}{figs['latency']})", ""]
         rows = [[r["strategy"], r["player"], _ms(r.get("batch1_decision_s_median")), _ms(r.get("batch1_decision_s_p95")),
-                 _f(r.get("batched_batch_median"), 0), _ms(r.get("batched_call_s_median")), _ms(r.get("batched_decision_s_median")),
+                 num(r.get("batched_batch_median"), 0), _ms(r.get("batched_call_s_median")), _ms(r.get("batched_decision_s_median")),
                  _ms(r.get("batched_decision_s_p95")), f"{r.get('batched_decisions_per_s', float('nan')):.3g}"]
                 for r in result.latency]
         out.append(_table(["strategy", "player", "batch 1 median (ms)", "batch 1 p95 (ms)", "batch (median)",
@@ -362,7 +353,7 @@ def markdown(result, figs: dict[str, Any], command: str, fig_prefix: str = "") -
         out += ["## Gallery: where paired strategies differ most", ""]
         for case in figs["gallery"]:
             c = case["comparison"]
-            out.append(f"**{c['a']} vs {c['b']}** against {c['opponent']} (agreement {_f(c['agreement'])}), "
+            out.append(f"**{c['a']} vs {c['b']}** against {c['opponent']} (agreement {num(c['agreement'])}), "
                        f"episode {case['episode']} ({case['scenario']}, rho draw {case['draw']}):")
             out.append("")
             for p in case["figures"]:
@@ -399,7 +390,7 @@ FIGURE_SUFFIXES = (".png", ".gif", ".svg", ".pdf")
 
 def doc_problem(doc: str | Path) -> str | None:
     """Why ``--doc doc`` would be refused (an existing page without the markers), checked before any game."""
-    from learngame.infra.fsutil import marked_block_problem
+    from learngame.infra.docblocks import marked_block_problem
 
     return marked_block_problem(doc, *DOC_MARKERS)
 
@@ -447,7 +438,7 @@ def write_run(result, out: str | Path, doc: str | Path | None = None, argv: list
         t = F.tradeoff(result, run.path("figures/tradeoff.png"))
         if t is not None:
             figs["tradeoff"] = t
-        sh = SR.figure(result, run.path("figures/shield.png"))
+        sh = F.shield_rates(result, run.path("figures/shield.png"))
         if sh is not None:
             figs["shield"] = sh
         lat = F.latency_bars(result, run.path("figures/latency.png"))
@@ -472,7 +463,7 @@ def write_run(result, out: str | Path, doc: str | Path | None = None, argv: list
         Path(claims_doc).parent.mkdir(parents=True, exist_ok=True)
         write_text_atomic(claims_doc, claims_markdown(result, command))
     if doc is not None:
-        from learngame.infra.fsutil import write_marked_block
+        from learngame.infra.docblocks import write_marked_block
 
         doc = Path(doc)
         why = doc_problem(doc)

@@ -31,6 +31,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from learngame.evaluation.cells import num, rate_ci
 from learngame.infra.config import ConfigError
 
 PREFIX = "shielded:"
@@ -327,55 +328,9 @@ def claim_cells(c: dict[str, Any], pp) -> dict[str, str]:
             "pairs": f"{c['k']} of {c['n']} games", "p": "n/a", "p_holm": "n/a", "agreement": "n/a"}
 
 
-def figure(result, path) -> Any:
-    """Own collisions, capture and intervention rate of every shield row (95% intervals), one column per player;
-    ``None`` without shield rows."""
-    from learngame.plots import _new_figure, _save
-
-    players = [p for p in ("evader", "pursuer") if any(r["player"] == p for r in result.shield)]
-    if not players:
-        return None
-    n = max(sum(r["player"] == p for r in result.shield) for p in players)
-    fig = _new_figure(max(6.0, 0.55 * n + 2.5) * len(players), 9.0, layout="constrained")
-    axes = fig.subplots(3, len(players), squeeze=False)
-    for col, player in enumerate(players):
-        rows = [r for r in result.shield if r["player"] == player]
-        x = np.arange(len(rows))
-        labels = [f"{r['shielded'].removeprefix('shielded ')}\nvs {r['opponent']}" for r in rows]
-        own = "her own collisions" if player == "evader" else "his collisions (all causes)"
-        for ax, key, title in ((axes[0, col], "own_collision", own), (axes[1, col], "capture", "capture")):
-            for off, tag, color, lab in ((-0.2, "base", "0.65", "unshielded"), (0.2, "shielded", "C0", "shielded")):
-                v = np.array([r[f"{key}_{tag}_rate"] for r in rows])
-                err = [v - np.array([r[f"{key}_{tag}_lo"] for r in rows]), np.array([r[f"{key}_{tag}_hi"] for r in rows]) - v]
-                ax.bar(x + off, v, 0.4, color=color, label=lab, yerr=err, capsize=2, error_kw={"lw": 0.8})
-            ax.set_title(f"shielded {player}s: {title}")
-        ax = axes[2, col]
-        v = np.array([r["intervention_rate"] for r in rows])
-        err = [v - np.array([r["intervention_lo"] for r in rows]), np.array([r["intervention_hi"] for r in rows]) - v]
-        ax.bar(x, v, 0.5, color="C1", yerr=err, capsize=2, error_kw={"lw": 0.8})
-        ax.set_title(f"shielded {player}s: decisions the shield replaced")
-        for a in axes[:, col]:
-            a.set_xticks(x, labels if a is ax else [""] * len(rows), rotation=35, ha="right", fontsize=7)
-            a.set_ylabel("rate (95% interval)")
-            a.set_ylim(0, None)
-            a.grid(True, axis="y", lw=0.3, alpha=0.5)
-        axes[0, col].legend(fontsize=8, frameon=False)
-    return _save(fig, path)
-
-
 # ======================================================================================================
 # The report section
 # ======================================================================================================
-
-
-def _fmt(x: Any, digits: int = 2) -> str:
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "n/a"
-    return f"{x:.{digits}f}"
-
-
-def _rate(r: dict, prefix: str, digits: int = 2) -> str:
-    return f"{_fmt(r[prefix + '_rate'], digits)} [{_fmt(r[prefix + '_lo'], digits)}, {_fmt(r[prefix + '_hi'], digits)}]"
 
 
 def _pdiff(r: dict, name: str) -> str:
@@ -400,7 +355,7 @@ def _us(r: dict, prefix: str) -> str:
 
 def section(result, table, image: str | None = None) -> list[str]:
     """The report's *Safety shield* lines (``table``: the report's markdown table writer; ``image``: the path of
-    :func:`figure` relative to the report); none without pairs."""
+    :func:`learngame.plotting.evaluation.shield_rates` relative to the report); none without pairs."""
     rows = result.shield
     if not rows:
         return []
@@ -436,10 +391,10 @@ def section(result, table, image: str | None = None) -> list[str]:
         header += ["claims"]
         body = []
         for r in sub:
-            cells = [r["shielded"], r["opponent"], f"{_rate(r, 'intervention', 3)} ({r['interventions']} of {r['decisions']})",
-                     f"{_count(r['empty_decisions'])} / {_count(r['unsafe_decisions'])}", _fmt(r["min_clearance_shielded"], 3),
-                     f"{_rate(r, 'own_collision_shielded')} vs {_rate(r, 'own_collision_base')}", _pdiff(r, "own_collision"),
-                     f"{_rate(r, 'capture_shielded')} vs {_rate(r, 'capture_base')}", _pdiff(r, "capture")]
+            cells = [r["shielded"], r["opponent"], f"{rate_ci(r, 'intervention', 3)} ({r['interventions']} of {r['decisions']})",
+                     f"{_count(r['empty_decisions'])} / {_count(r['unsafe_decisions'])}", num(r["min_clearance_shielded"], 3),
+                     f"{rate_ci(r, 'own_collision_shielded')} vs {rate_ci(r, 'own_collision_base')}", _pdiff(r, "own_collision"),
+                     f"{rate_ci(r, 'capture_shielded')} vs {rate_ci(r, 'capture_base')}", _pdiff(r, "capture")]
             if player == "evader":
                 cells.append(_pdiff(r, "pursuer_collision"))
             cells.append(r["claims"] or "")
@@ -455,7 +410,7 @@ def section(result, table, image: str | None = None) -> list[str]:
             body = []
             for r in sub:
                 body.append([r["shielded"], r["opponent"]] + [
-                    f"{r[f'{k}_{tag}_k']}: {_rate(r, f'{k}_{tag}')}" for tag in ("shielded", "base")
+                    f"{r[f'{k}_{tag}_k']}: {rate_ci(r, f'{k}_{tag}')}" for tag in ("shielded", "base")
                     for k in ("nominal_constraint", "rho_mismatch", "nominal_violation")])
             out += [table(["shielded", "opponent", "nominal-constraint (shielded)", "rho != rho_bar (shielded)",
                            "inside nominal obstacle (shielded)", "nominal-constraint (unshielded)",
@@ -470,9 +425,9 @@ def section(result, table, image: str | None = None) -> list[str]:
                 "= call time / batch). Wall-clock on the machine and load above.", ""]
         body = [[r["shielded"], r["player"], _us(r, "added_batch1"), _us(r, "shielded_batch1"), _us(r, "base_batch1"),
                  (f"{r['expert']}: {_us(r, 'expert_batch1')}" if r["expert"] else "n/a"),
-                 _fmt(r.get("expert_over_added_batch1"), 1) + ("x" if "expert_over_added_batch1" in r else ""),
+                 num(r.get("expert_over_added_batch1"), 1) + ("x" if "expert_over_added_batch1" in r else ""),
                  _us(r, "added_batched"), _us(r, "shielded_batched"), _us(r, "base_batched"),
-                 _fmt(r.get("added_batched_batch_median"), 0)] for r in lat]
+                 num(r.get("added_batched_batch_median"), 0)] for r in lat]
         out += [table(["shielded", "player", "shield added, batch 1", "shielded, batch 1", "unshielded, batch 1",
                        "expert, batch 1", "expert / shield added (medians, batch 1)", "shield added, batched",
                        "shielded, batched", "unshielded, batched", "batch (median)"], body), ""]

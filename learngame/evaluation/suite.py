@@ -70,7 +70,7 @@ class Scenarios:
 
 
 def _paper_scenario(name: str, overrides: dict[str, Any]):
-    from learngame.paper import get_case, load_case_config
+    from learngame.paper.cases import get_case, load_case_config
 
     ov = [f"scenario.{k}={json.dumps(v)}" for k, v in overrides.items()]
     return load_case_config(get_case(name), ov).scenario

@@ -223,53 +223,6 @@ def is_torch_write_failure(e: BaseException) -> bool:
                                             or "unexpected pos" in text)
 
 
-def doc_markers(tool: str, tag: str) -> tuple[str, str]:
-    """The HTML comment lines delimiting ``tool``'s generated block ``tag`` in a markdown file."""
-    return f"<!-- BEGIN {tool}: {tag} -->", f"<!-- END {tool}: {tag} -->"
-
-
-def marked_block_problem(path: str | os.PathLike, begin: str, end: str) -> str | None:
-    """Why the generated block between ``begin`` / ``end`` cannot be written into ``path`` (``None``: it can).
-
-    A missing file is fine (it is created with the markers). An existing file must hold the two marker lines
-    once each, ``begin`` first: generated text never replaces anything a person wrote.
-    """
-    path = Path(path)
-    if not path.exists():
-        return None
-    if not path.is_file():
-        return f"{path} is not a file"
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        return f"{path} cannot be read ({e.__class__.__name__})"
-    nb, ne = text.count(begin), text.count(end)
-    if nb == 0 and ne == 0:
-        return (f"{path} exists but has no generated block; learngame writes only between its markers: add the lines "
-                f"'{begin}' and '{end}' where the block should go (or give a new file)")
-    if nb != 1 or ne != 1 or text.index(begin) > text.index(end):
-        return f"{path}: the markers '{begin}' / '{end}' must appear once each, in this order"
-    return None
-
-
-def write_marked_block(path: str | os.PathLike, begin: str, end: str, block: str) -> Path:
-    """Replace the text between the ``begin`` / ``end`` marker lines of ``path`` by ``block`` (atomically), or
-    create ``path`` holding only the marked block; refuses (``ValueError``) a file without its markers."""
-    path = Path(path)
-    why = marked_block_problem(path, begin, end)
-    if why is not None:
-        raise ValueError(f"--doc: {why}")
-    new = f"{begin}\n{block.rstrip()}\n{end}"
-    if path.exists():
-        text = path.read_text(encoding="utf-8")
-        pre, rest = text.split(begin, 1)
-        _, post = rest.split(end, 1)
-        text = pre + new + post
-    else:
-        text = new + "\n"
-    return write_text_atomic(path, text)
-
-
 def save_figure(fig, path: str | os.PathLike, **savefig_kw) -> Path:
     """``fig.savefig`` rendered in memory, then written atomically: a full disk is an ``OSError`` naming
     ``path`` and never leaves a truncated image behind (the format follows the suffix)."""

@@ -48,6 +48,7 @@ from learngame.game.info import OTHER, PLAYERS
 from learngame.game.scenario import dtype_of, sample_params
 from learngame.infra.config import ConfigError, load_config, to_dict
 from learngame.infra.runs import seed_everything
+from learngame.plotting.training import Panel, plot_curves
 from learngame.policies.features import (
     mirror_signs,
     policy_frame,
@@ -65,14 +66,12 @@ from learngame.training import (
     HEADING_LOSSES,
     BCLoss,
     OptimSettings,
-    Panel,
     TrainingRun,
     angular_loss,  # noqa: F401 - part of this module's API (tests, notebooks)
     cosine_loss,  # noqa: F401
     evaluate_split,
     expert_source_digest,
     make_logger,
-    plot_curves,
     validate_logger,
 )
 from learngame.training.fit import at_least, fit

@@ -58,6 +58,7 @@ from learngame.game.scenario import dtype_of, sample_params
 from learngame.infra.config import ConfigError, from_dict, load_config, to_dict
 from learngame.infra.digest import file_sha256
 from learngame.infra.runs import seed_everything
+from learngame.plotting.training import Panel, plot_curves
 from learngame.policies.checkpoint import load_policy, read_header
 from learngame.policies.mlp import PolicyStrategy
 from learngame.simulate import simulate
@@ -69,7 +70,6 @@ from learngame.training import (
     EvaderObjective,
     GameBatch,
     OptimSettings,
-    Panel,
     PursuerLoss,
     PursuerObjective,
     Side,
@@ -78,7 +78,6 @@ from learngame.training import (
     make_logger,
     make_optimizer,
     make_scheduler,
-    plot_curves,
     pursuer_world,
     rollout_episodes,
     rollout_window,

@@ -6,7 +6,7 @@
   policies, in truncated SHAC-style windows; the pursuer's world (``rho := rho_bar``).
 - :mod:`~learngame.training.fit`: optimiser, LR schedules, early stopping, the resumable supervised fit loop.
 - :mod:`~learngame.training.bookkeeping`: run directory, checkpoints with provenance, atomic resume state.
-- :mod:`~learngame.training.plots`: learning-curve figures.
+- learning-curve figures: :mod:`learngame.plotting.training`.
 - the true obstacle velocity drawn around ``rho_bar`` is :mod:`learngame.game.uncertainty` (re-exported here), the
   one sampler that the evaluation harness uses too; evaluation games and their statistics are
   :mod:`learngame.evaluation` (the trainers' ``--evaluate`` modes call it).
@@ -34,7 +34,6 @@ from learngame.training.losses import (
     cosine_loss,
     total_loss,
 )
-from learngame.training.plots import Panel, plot_curves
 
 __all__ = [
     "HEADING_LOSSES",
@@ -44,7 +43,6 @@ __all__ = [
     "EvaderObjective",
     "GameBatch",
     "OptimSettings",
-    "Panel",
     "PursuerLoss",
     "PursuerObjective",
     "Side",
@@ -61,7 +59,6 @@ __all__ = [
     "LOGGERS",
     "make_optimizer",
     "make_scheduler",
-    "plot_curves",
     "pursuer_world",
     "rollout_episodes",
     "rollout_window",

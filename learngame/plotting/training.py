@@ -1,4 +1,4 @@
-"""Learning-curve figures of the trainers: panels of metric columns against a step index.
+"""Learning-curve figures of the training jobs: panels of metric columns against a step index.
 
 One function draws every trainer's curves, so distillation (loss and heading error per epoch, closed-loop
 metrics per round) and fine-tuning (loss terms per iteration, held-out outcome rates per evaluation)
@@ -12,6 +12,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from learngame.plotting.style import new_figure, save
 
 
 @dataclass
@@ -59,13 +61,9 @@ def plot_curves(
     """
     if not rows:
         return None
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     xs_all = [(_value(r, x) if x else float(i)) for i, r in enumerate(rows)]
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 3.8), squeeze=False)
+    fig = new_figure(4.6 * len(panels), 3.8)
+    axes = fig.subplots(1, len(panels), squeeze=False)
     for ax, panel in zip(axes[0], panels):
         for key, label in panel.series:
             pts = [(xv, _value(r, key)) for xv, r in zip(xs_all, rows)]
@@ -85,8 +83,4 @@ def plot_curves(
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
     fig.tight_layout()
-    from learngame.infra.fsutil import save_figure
-
-    path = save_figure(fig, path, dpi=110)  # atomic; a full disk names the file
-    plt.close(fig)
-    return path
+    return save(fig, path, dpi=110, tight=False)

@@ -1,5 +1,10 @@
 """Figures of an evaluation: rate bars with intervals, cross-play heat maps, the risk/performance
-trade-off over Q, decision latency, and a gallery of paper-style snapshots (:mod:`learngame.plots`)."""
+trade-off over Q, decision latency, the safety shield's rates, and a gallery of paper-style snapshots
+(:mod:`learngame.plotting.scene`).
+
+Each takes the :class:`learngame.evaluation.harness.EvaluationResult` it is handed (its metrics, pairings,
+comparisons and the trajectories it replays) and writes one PNG; nothing here plays a game.
+"""
 
 from __future__ import annotations
 
@@ -10,7 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from learngame.plots import _new_figure, _save, plot_snapshots
+from learngame.game.events import Outcome
+from learngame.plotting.scene import plot_snapshots
+from learngame.plotting.style import new_figure, save
 
 OUTCOME_LABELS = {
     "capture": "capture", "pursuer_collision": "pursuer collision", "evader_collision": "evader collision",
@@ -40,7 +47,7 @@ def slug(text: str) -> str:
 def rate_bars(result, path: str | Path) -> Path:
     """One panel per outcome: the rate of every pairing of the first block, Wilson 95% intervals."""
     ps, es = _main_block(result)
-    fig = _new_figure(max(8.0, 1.2 * len(es) * max(1, len(ps)) * 0.35 + 4), 7.5)
+    fig = new_figure(max(8.0, 1.2 * len(es) * max(1, len(ps)) * 0.35 + 4), 7.5)
     axes = fig.subplots(2, 2, squeeze=False).ravel()
     width = 0.8 / max(len(ps), 1)
     colors = [f"C{i % 10}" for i in range(len(ps))]
@@ -65,7 +72,7 @@ def rate_bars(result, path: str | Path) -> Path:
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="upper center", ncol=min(len(ps), 6), fontsize=8, frameon=False, title="pursuer")
     fig.tight_layout(rect=(0, 0, 1, 0.93))
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def crossplay_heatmap(result, path: str | Path) -> Path:
@@ -74,7 +81,7 @@ def crossplay_heatmap(result, path: str | Path) -> Path:
     names = ("capture", "pursuer_collision", "evader_collision")
     w = max(4.0, 0.95 * len(es) + 2.2)
     h = max(2.5, 0.55 * len(ps) + 1.6)
-    fig = _new_figure(w * len(names), h)
+    fig = new_figure(w * len(names), h)
     axes = fig.subplots(1, len(names), squeeze=False)[0]
     for ax, name in zip(axes, names):
         grid = np.full((len(ps), len(es)), np.nan)
@@ -100,7 +107,7 @@ def crossplay_heatmap(result, path: str | Path) -> Path:
         ax.set_title(f"{OUTCOME_LABELS[name]} rate")
         fig.colorbar(im, ax=ax, fraction=0.046, pad=0.02)
     fig.tight_layout()
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def _family(entry) -> str:
@@ -155,7 +162,7 @@ def tradeoff(result, path: str | Path) -> Path | None:
     evaders = [e for e in result.entries["evader"] if swept(e)]
     if not evaders:
         return None
-    fig = _new_figure(4.2 * len(evaders), 4.0)
+    fig = new_figure(4.2 * len(evaders), 4.0)
     axes = fig.subplots(1, len(evaders), squeeze=False)[0]
     for ax, e in zip(axes, evaders):
         marks = []  # point labels, placed once the limits are known
@@ -190,7 +197,7 @@ def tradeoff(result, path: str | Path) -> Path | None:
         ax.grid(True, lw=0.3, alpha=0.5)
         ax.legend(fontsize=7)
     fig.tight_layout()
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def latency_bars(result, path: str | Path) -> Path | None:
@@ -198,7 +205,7 @@ def latency_bars(result, path: str | Path) -> Path | None:
     rows = [r for r in result.latency if r.get("batched_decisions")]
     if not rows:
         return None
-    fig = _new_figure(7.5, 0.42 * len(rows) + 1.4)
+    fig = new_figure(7.5, 0.42 * len(rows) + 1.4)
     ax = fig.subplots()
     y = np.arange(len(rows))
     for off, kind, color in ((-0.2, "batch1", "C0"), (0.2, "batched", "C1")):
@@ -213,7 +220,7 @@ def latency_bars(result, path: str | Path) -> Path | None:
     ax.grid(True, axis="x", lw=0.3, alpha=0.5)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def short_name(name: str) -> str:
@@ -256,8 +263,6 @@ def gallery_cases(result, n: int) -> list[dict[str, Any]]:
 
 def gallery(result, folder: str | Path, n: int, panels: int = 3) -> list[dict[str, Any]]:
     """Snapshot figures (both sides) of :func:`gallery_cases`; returns the cases with their figure paths."""
-    from learngame.game.events import Outcome
-
     folder = Path(folder)
     cases = gallery_cases(result, n)
     sc = result.scenarios
@@ -277,3 +282,37 @@ def gallery(result, folder: str | Path, n: int, panels: int = 3) -> list[dict[st
             plot_snapshots(traj, params, 0, times, path, title=title)
             case["figures"].append(path)
     return cases
+
+
+def shield_rates(result, path) -> Any:
+    """Own collisions, capture and intervention rate of every shield row (95% intervals), one column per player;
+    ``None`` without shield rows."""
+    players = [p for p in ("evader", "pursuer") if any(r["player"] == p for r in result.shield)]
+    if not players:
+        return None
+    n = max(sum(r["player"] == p for r in result.shield) for p in players)
+    fig = new_figure(max(6.0, 0.55 * n + 2.5) * len(players), 9.0, layout="constrained")
+    axes = fig.subplots(3, len(players), squeeze=False)
+    for col, player in enumerate(players):
+        rows = [r for r in result.shield if r["player"] == player]
+        x = np.arange(len(rows))
+        labels = [f"{r['shielded'].removeprefix('shielded ')}\nvs {r['opponent']}" for r in rows]
+        own = "her own collisions" if player == "evader" else "his collisions (all causes)"
+        for ax, key, title in ((axes[0, col], "own_collision", own), (axes[1, col], "capture", "capture")):
+            for off, tag, color, lab in ((-0.2, "base", "0.65", "unshielded"), (0.2, "shielded", "C0", "shielded")):
+                v = np.array([r[f"{key}_{tag}_rate"] for r in rows])
+                err = [v - np.array([r[f"{key}_{tag}_lo"] for r in rows]), np.array([r[f"{key}_{tag}_hi"] for r in rows]) - v]
+                ax.bar(x + off, v, 0.4, color=color, label=lab, yerr=err, capsize=2, error_kw={"lw": 0.8})
+            ax.set_title(f"shielded {player}s: {title}")
+        ax = axes[2, col]
+        v = np.array([r["intervention_rate"] for r in rows])
+        err = [v - np.array([r["intervention_lo"] for r in rows]), np.array([r["intervention_hi"] for r in rows]) - v]
+        ax.bar(x, v, 0.5, color="C1", yerr=err, capsize=2, error_kw={"lw": 0.8})
+        ax.set_title(f"shielded {player}s: decisions the shield replaced")
+        for a in axes[:, col]:
+            a.set_xticks(x, labels if a is ax else [""] * len(rows), rotation=35, ha="right", fontsize=7)
+            a.set_ylabel("rate (95% interval)")
+            a.set_ylim(0, None)
+            a.grid(True, axis="y", lw=0.3, alpha=0.5)
+        axes[0, col].legend(fontsize=8, frameon=False)
+    return save(fig, path)

@@ -1,4 +1,5 @@
-"""Figures are produced and show what they should; the RCS field equals the sensitivity module and the paper."""
+"""learngame.plotting: figures are produced and show what they should; the RCS field equals the sensitivity
+module and the paper; the evaluation figures keep their labels inside the panels."""
 
 from __future__ import annotations
 
@@ -14,15 +15,8 @@ from learngame.game.config import load_game_config
 from learngame.game.dynamics import rollout_positions
 from learngame.game.scenario import scenario_params
 from learngame.game.sensitivity import pursuer_rcs
-from learngame.plots import (
-    compare_models,
-    episode_gif,
-    plot_episode,
-    plot_rcs_field,
-    plot_snapshots,
-    rcs_norm_field,
-    render_frame,
-)
+from learngame.plotting.rcs import compare_models, plot_rcs_field, rcs_norm_field
+from learngame.plotting.scene import episode_gif, plot_episode, plot_snapshots, render_frame
 from learngame.simulate import simulate
 from learngame.strategies.base import Flee, PurePursuit
 
@@ -211,7 +205,7 @@ def risky(default_cfg):
 
 
 def test_snapshot_figure_draws_uncertainty_capture_radius_and_event(risky):
-    from learngame.plots import game_label, snapshots_figure
+    from learngame.plotting.scene import game_label, snapshots_figure
 
     params, traj = risky
     title = game_label("rhc", "rhc", params, 0, tex=True) + ": pursuer_collision"
@@ -246,7 +240,7 @@ def test_legend_lists_only_what_is_drawn(episodes, default_cfg):
     a timeout has no event point."""
     from dataclasses import replace
 
-    from learngame.plots import episode_figure, snapshots_figure
+    from learngame.plotting.scene import episode_figure, snapshots_figure
 
     params, plain, _ = episodes
     fig = snapshots_figure(plain, params, 0, [0.4, 1.6])
@@ -277,7 +271,7 @@ def test_gif_is_legible_with_a_legend(tmp_path, risky):
 
 
 def test_rcs_figure_uses_a_perceptual_map_and_an_unclipped_colour_bar(default_cfg):
-    from learngame.plots import rcs_figure
+    from learngame.plotting.rcs import rcs_figure
 
     sc = default_cfg.scenario
     fig = rcs_figure(sc, 10.0, grid=61, compare=True)
@@ -308,7 +302,41 @@ def test_rcs_figure_uses_a_perceptual_map_and_an_unclipped_colour_bar(default_cf
 def test_game_label_names_the_games(default_cfg, pursuer, evader, Q, unc, expect):
     from dataclasses import replace
 
-    from learngame.plots import game_label
+    from learngame.plotting.scene import game_label
 
     params = scenario_params(replace(default_cfg.scenario, Q=Q, uncertainty=unc), 1)
     assert game_label(pursuer, evader, params) == expect
+
+
+def test_tradeoff_labels_stay_inside_their_panel(tmp_path):
+    from types import SimpleNamespace
+
+    from learngame.evaluation.config import EntryConfig
+    from learngame.plotting import evaluation as F
+
+    qs = [0.0, 1.0, 2.0]
+    entries = {"pursuer": {f"rhc (Q={q})": SimpleNamespace(config=EntryConfig(strategy="rhc", Q=q), spec="rhc")
+                           for q in qs}, "evader": {"flee": None, "rhc": None}}
+
+    def metric(lb, e):  # Q=2 sits at the top right corner of the panel
+        q = float(lb.split("=")[1].rstrip(")"))
+        r, c = 0.02 + 0.14 * q, 0.6 + 0.2 * q
+        return {"pursuer_collision_rate": r, "pursuer_collision_lo": r - 0.01, "pursuer_collision_hi": r + 0.01,
+                "capture_rate": c, "capture_lo": c - 0.02, "capture_hi": min(1.0, c + 0.02)}
+
+    result = SimpleNamespace(entries=entries, metric=metric, index=lambda lb, e: 0)
+    figs = []
+    real = F.save
+    F.save = lambda fig, path: figs.append(fig) or real(fig, path)
+    try:
+        assert F.tradeoff(result, tmp_path / "t.png") is not None
+    finally:
+        F.save = real
+    fig = figs[0]
+    renderer = fig.canvas.get_renderer()
+    for ax in fig.axes:
+        box = ax.get_window_extent(renderer)
+        for t in ax.texts:
+            tb = t.get_window_extent(renderer)
+            assert box.x0 - 1 <= tb.x0 and tb.x1 <= box.x1 + 1 and box.y0 - 1 <= tb.y0 and tb.y1 <= box.y1 + 1, \
+                (t.get_text(), tb, box)

@@ -1,4 +1,4 @@
-"""Paper-style figures (matplotlib, Agg canvas; pyplot is never imported, so no GUI backend is touched).
+"""The game's scene: paper-style episode figures (matplotlib, Agg canvas; pyplot is never imported).
 
 Colour code of the paper's figures (Fig. DOC_colli caption): pursuer blue (path, initial marker hollow,
 current marker filled), evader red, nominal obstacle blue solid circle, true obstacle red solid circle,
@@ -18,8 +18,10 @@ The legend lists only what was drawn. Functions:
 - :func:`snapshots_figure` / :func:`plot_snapshots`: one panel per requested time (Figs. DOC_colli ...).
 - :func:`episode_figure` / :func:`plot_episode`: the whole episode in one panel, final frame.
 - :func:`episode_gif`: an animated GIF of an episode (matplotlib ``PillowWriter``, >= 100 dpi, legend).
-- :func:`rcs_norm_field` / :func:`rcs_figure` / :func:`plot_rcs_field`: the RCS norm field of Fig. RCS_norm.
 - :func:`render_frame`: a single RGB frame as ``uint8 [H, W, 3]`` (gymnasium ``rgb_array`` renderer).
+- :func:`game_label`: which games the players solve, e.g. ``P_r (Q=1, rho_2) vs E_o`` (titles, tables).
+
+The RCS-norm field of Fig. RCS_norm is :mod:`learngame.plotting.rcs`.
 
 The ``*_figure`` functions return the :class:`~matplotlib.figure.Figure` (tests inspect its artists); the
 ``plot_*`` functions save it and return the path. Figures read the trajectory TensorDict of
@@ -33,12 +35,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch
 
 from learngame.game.events import Outcome
+from learngame.plotting.style import new_figure, save, to_numpy
 
 PURSUER_COLOR = "blue"
 EVADER_COLOR = "red"
@@ -49,32 +51,11 @@ LOOKAHEAD_COLOR = "green"
 EVENT_COLOR = "black"
 RISK_CMAP = "Greys"
 """Sequential, white at zero: the risk underlay stays behind the coloured paths (and prints in grey)."""
-RCS_CMAP = "viridis"
-"""Perceptually uniform colour map of the RCS-norm figure (Fig. RCS_norm)."""
 GIF_DPI = 100
 LENGTH_UNIT = "m"
 TIME_UNIT = "s"
 
-_PARAM_LABELS = {"rho_1": r"$\rho_1$", "rho_2": r"$\rho_2$", "speed": r"$\|\rho\|_2$", "heading": r"$\psi_\rho$"}
-
-
-def _np(x: Any) -> np.ndarray:
-    """Array-like / tensor -> float64 numpy array (detached, on the CPU)."""
-    if hasattr(x, "detach"):
-        x = x.detach().cpu().numpy()
-    return np.asarray(x, dtype=np.float64)
-
-
-def _new_figure(width: float, height: float, dpi: int = 100, layout: str | None = None) -> Figure:
-    fig = Figure(figsize=(width, height), dpi=dpi, layout=layout)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _save(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
-    from learngame.infra.fsutil import save_figure
-
-    return save_figure(fig, path, dpi=dpi, bbox_inches="tight")  # atomic; a full disk names the file
+PARAM_LABELS = {"rho_1": r"$\rho_1$", "rho_2": r"$\rho_2$", "speed": r"$\|\rho\|_2$", "heading": r"$\psi_\rho$"}
 
 
 # --------------------------------------------------------------------------------------------------
@@ -90,7 +71,7 @@ def risk_setting(params: Any, index: int = 0) -> tuple[np.ndarray, tuple[str, ..
     """
     from learngame.game.config import CARTESIAN, POLAR
 
-    Q = _np(params["Q"][index])
+    Q = to_numpy(params["Q"][index])
     space = POLAR if bool(params["polar"][index]) else CARTESIAN
     idx = [i for i in range(2) if Q[i, i] != 0]
     return Q[np.ix_(idx, idx)], tuple(space[i] for i in idx)
@@ -111,7 +92,7 @@ def game_label(pursuer: str, evader: str, params: Any = None, index: int = 0, te
     """
     q, names = risk_setting(params, index) if params is not None else (np.zeros((0, 0)), ())
     if tex:
-        risk = f"$Q={_q_text(q)}$, " + ", ".join(_PARAM_LABELS.get(n, n) for n in names) if names else ""
+        risk = f"$Q={_q_text(q)}$, " + ", ".join(PARAM_LABELS.get(n, n) for n in names) if names else ""
     else:
         risk = f"Q={_q_text(q)}, " + ", ".join(names) if names else ""
 
@@ -145,14 +126,14 @@ def _episode(traj: Any, params: Any, index: int) -> dict[str, Any]:
         raise ValueError(f"index: episode {index} out of range for a batch of {B}")
     tr = traj[index]
     n = int(tr["step"][-1]) + 1
-    ep: dict[str, Any] = {k: _np(tr[k][:n]) for k in ("x_p", "x_e", "x_w", "x_w_nom", "t")}
+    ep: dict[str, Any] = {k: to_numpy(tr[k][:n]) for k in ("x_p", "x_e", "x_w", "x_w_nom", "t")}
     for k in ("lookahead_p", "lookahead_e", "lookahead_pe"):
-        ep[k] = _np(tr[k][:n]) if k in tr.keys() else None
+        ep[k] = to_numpy(tr[k][:n]) if k in tr.keys() else None
     ep["n"] = n
     ep["outcome"] = int(tr["outcome"][-1])
     ep["r_o"] = float(params["r_o"][index])
     ep["eps"] = float(params["eps"][index])
-    ep["x_w0"] = _np(params["x_w0"][index])
+    ep["x_w0"] = to_numpy(params["x_w0"][index])
     ep["params"] = params[index : index + 1]
     return ep
 
@@ -292,7 +273,7 @@ def _legend_handles(drawn: set[str], ep: dict[str, Any] | None = None) -> list[A
     return handles
 
 
-def _label_axes(ax: Any) -> None:
+def label_axes(ax: Any) -> None:
     ax.set_xlabel(f"$x_1$ [{LENGTH_UNIT}]")
     ax.set_ylabel(f"$x_2$ [{LENGTH_UNIT}]")
 
@@ -326,7 +307,7 @@ def _draw_sample(
     ax.set_xlim(limits[0], limits[1])
     ax.set_ylim(limits[2], limits[3])
     ax.set_aspect("equal", adjustable="box")
-    _label_axes(ax)
+    label_axes(ax)
     ax.grid(True, lw=0.3, alpha=0.5)
     return drawn, image
 
@@ -373,7 +354,7 @@ def snapshots_figure(
     w, h = _panel_size(limits)
     ks = [int(np.argmin(np.abs(ep["t"] - t))) for t in times]
     fields, vmax = _risk_fields(ep, ks, limits, relevance) if risk else ([None] * len(ks), 0.0)
-    fig = _new_figure(w * len(times) + 0.8, h + 1.3, layout="constrained")
+    fig = new_figure(w * len(times) + 0.8, h + 1.3, layout="constrained")
     axes = fig.subplots(1, len(times), squeeze=False)[0]
     drawn: set[str] = set()
     image = None
@@ -394,7 +375,7 @@ def plot_snapshots(
     relevance: str = "logistic", risk: bool = True,
 ) -> Path:
     """:func:`snapshots_figure` saved as a PNG; returns the path."""
-    return _save(snapshots_figure(traj, params, index, times, title, relevance, risk), path)
+    return save(snapshots_figure(traj, params, index, times, title, relevance, risk), path)
 
 
 def episode_figure(
@@ -406,7 +387,7 @@ def episode_figure(
     w, h = _panel_size(limits, 5.0)
     k = ep["n"] - 1
     fields, vmax = _risk_fields(ep, [k], limits, relevance) if risk else ([None], 0.0)
-    fig = _new_figure(w + 0.8, h + 1.6, layout="constrained")
+    fig = new_figure(w + 0.8, h + 1.6, layout="constrained")
     ax = fig.subplots()
     drawn, image = _draw_sample(ax, ep, k, limits, fields[0], vmax)
     _risk_colorbar(fig, image, ax)
@@ -422,7 +403,7 @@ def plot_episode(
     risk: bool = True,
 ) -> Path:
     """:func:`episode_figure` saved as a PNG; returns the path."""
-    return _save(episode_figure(traj, params, index, title, relevance, risk), path)
+    return save(episode_figure(traj, params, index, title, relevance, risk), path)
 
 
 def episode_gif(
@@ -450,7 +431,7 @@ def episode_gif(
     drawn_all |= {"prediction"} if ep["lookahead_pe"] is not None else set()
     drawn_all |= {"risk"} if any(f is not None for f in fields) else set()
     drawn_all |= {"event"} if _event_point(ep) is not None and ep["outcome"] != 0 else set()
-    fig = _new_figure(w, h + 1.5, layout="constrained")
+    fig = new_figure(w, h + 1.5, layout="constrained")
     ax = fig.subplots()
     fig.legend(handles=_legend_handles(drawn_all, ep), loc="outside lower center", ncol=3, fontsize=7, frameon=False)
     fig.suptitle(title if title is not None else _default_title(ep), fontsize=9)
@@ -485,21 +466,21 @@ def render_frame(
     may be ``None``), ``path_p/path_e`` optional ``[K, 2]`` histories, ``extent`` optional
     ``(x1_min, x1_max, x2_min, x2_max)``; by default a square around all drawn objects.
     """
-    pts = [_np(x_p).reshape(1, 2), _np(x_e).reshape(1, 2)]
-    pp = _np(path_p).reshape(-1, 2) if path_p is not None else pts[0]
-    pe = _np(path_e).reshape(-1, 2) if path_e is not None else pts[1]
+    pts = [to_numpy(x_p).reshape(1, 2), to_numpy(x_e).reshape(1, 2)]
+    pp = to_numpy(path_p).reshape(-1, 2) if path_p is not None else pts[0]
+    pe = to_numpy(path_e).reshape(-1, 2) if path_e is not None else pts[1]
     pp = np.concatenate([pp, pts[0]], 0) if path_p is not None else pp
     pe = np.concatenate([pe, pts[1]], 0) if path_e is not None else pe
-    nom = _np(x_w_nom).reshape(2) if x_w_nom is not None else None
-    tru = _np(x_w_true).reshape(2) if x_w_true is not None else None
-    w0 = _np(x_w0).reshape(2) if x_w0 is not None else None
+    nom = to_numpy(x_w_nom).reshape(2) if x_w_nom is not None else None
+    tru = to_numpy(x_w_true).reshape(2) if x_w_true is not None else None
+    w0 = to_numpy(x_w0).reshape(2) if x_w0 is not None else None
     r_o = float(r_o)
     if extent is None:
         allp = [pp, pe] + [c[None] + s * r_o for c in (nom, tru, w0) if c is not None for s in (-1, 1)]
         allp = np.concatenate(allp, 0)
         c, half = (allp.max(0) + allp.min(0)) / 2, float((allp.max(0) - allp.min(0)).max()) / 2 + 0.3
         extent = (c[0] - half, c[0] + half, c[1] - half, c[1] + half)
-    fig = _new_figure(size / 100, size / 100, dpi=100)
+    fig = new_figure(size / 100, size / 100, dpi=100)
     ax = fig.add_axes((0, 0, 1, 1))
     _draw_scene(ax, pp, pe, nom, tru, r_o, w0, linewidth=1.2, markersize=4)
     ax.set_xlim(extent[0], extent[1])
@@ -509,156 +490,3 @@ def render_frame(
     fig.canvas.draw()
     rgba = np.asarray(fig.canvas.buffer_rgba())
     return np.ascontiguousarray(rgba[..., :3]).astype(np.uint8)
-
-
-# --------------------------------------------------------------------------------------------------
-# RCS norm field (Fig. RCS_norm)
-# --------------------------------------------------------------------------------------------------
-
-
-def rcs_norm_field(
-    scenario_cfg: Any,
-    t: float,
-    grid: int = 201,
-    half_width: float | None = None,
-    uncertainty: Sequence[str] | None = None,
-) -> dict[str, np.ndarray]:
-    """The RCS norm ``||S_gamma||`` of the pursuer on a grid around the NOMINAL obstacle at time ``t``.
-
-    ``S_gamma = R S_g`` is the ``1 x 2`` RCS matrix from :func:`learngame.game.sensitivity.pursuer_rcs`
-    (eq. pe_Sg, or eqs. Sg_speed/Sg_heading for the polar model, times ``gamma(g)`` of the scenario's
-    relevance function), evaluated at the pursuer position ``x_p`` = each grid point. The norm is the
-    Frobenius norm (= 2-norm, as the matrix has one row) of ``S_gamma`` restricted to the parameters
-    named in ``uncertainty`` (default: the scenario's), i.e. the columns of certain parameters are
-    dropped. It does not depend on ``Q``.
-
-    Args:
-        scenario_cfg: a :class:`learngame.game.config.ScenarioConfig`.
-        t: time since ``t_0`` (the field scales with ``t``; it vanishes at ``t = 0``).
-        grid: points per axis (odd, so the axes through the centre lie on the grid).
-        half_width: half side of the square window; default ``4 r_o``.
-        uncertainty: a subset of ``(rho_1, rho_2)`` or of ``(speed, heading)``.
-    Returns:
-        dict with ``x1 [G]``, ``x2 [G]`` (grid axes), ``norm [G, G]`` (row = x2 index, column = x1 index,
-        finite everywhere), ``inside [G, G]`` (bool, ``g > 0``: inside the nominal obstacle),
-        ``centre [2]`` (nominal obstacle centre).
-    """
-    import torch
-
-    from learngame.game.config import CARTESIAN, POLAR
-    from learngame.game.dynamics import constraint_g, nominal_obstacle
-    from learngame.game.sensitivity import pursuer_rcs
-
-    t = float(t)
-    if not np.isfinite(t) or t < 0:
-        raise ValueError(f"t: must be a finite time >= 0, got {t}")
-    grid = int(grid)
-    if grid < 3:
-        raise ValueError(f"grid: need at least 3 points per axis, got {grid}")
-    names = tuple(uncertainty) if uncertainty is not None else tuple(scenario_cfg.uncertainty)
-    polar = bool(names) and names[0] in POLAR
-    space = POLAR if polar else CARTESIAN
-    if not names or not set(names) <= set(space):
-        raise ValueError(f"uncertainty: must be names from {list(CARTESIAN)} or from {list(POLAR)}, got {list(names)}")
-    r_o = float(scenario_cfg.r_o)
-    half = float(half_width) if half_width is not None else 4.0 * r_o
-    if not half > 0:
-        raise ValueError(f"half_width: must be > 0, got {half}")
-    kw = dict(dtype=torch.float64)
-    x_w0 = torch.tensor(scenario_cfg.x_w0, **kw)
-    rho_bar = torch.tensor(scenario_cfg.rho_bar.cartesian(), **kw)
-    centre = nominal_obstacle(x_w0, rho_bar, t)
-    offsets = torch.linspace(-half, half, grid, **kw)
-    offsets = 0.5 * (offsets - offsets.flip(0))  # exactly symmetric: the centre lines lie on the grid
-    x1 = centre[0] + offsets
-    x2 = centre[1] + offsets
-    X2, X1 = torch.meshgrid(x2, x1, indexing="ij")
-    x_p = torch.stack([X1, X2], -1)  # [G, G, 2]
-    x_w = centre.expand_as(x_p)
-    tt = torch.full(X1.shape, t, **kw)
-    S_gam = pursuer_rcs(
-        x_p, x_w, rho_bar.expand_as(x_p), tt, r_o, torch.full(X1.shape, polar), scenario_cfg.relevance
-    )  # [G, G, 1, 2]
-    mask = torch.tensor([float(n in names) for n in space], **kw)
-    norm = torch.linalg.matrix_norm(S_gam * mask, ord="fro")
-    inside = constraint_g(x_p, x_w, r_o) > 0
-    return {"x1": x1.numpy(), "x2": x2.numpy(), "norm": norm.numpy(), "inside": inside.numpy(),
-            "centre": centre.numpy()}
-
-
-def _model_label(names: Sequence[str]) -> str:
-    labels = ", ".join(_PARAM_LABELS.get(n, n) for n in names)
-    return f"{labels} uncertain" if len(names) != 1 else f"only {labels} uncertain"
-
-
-def compare_models(scenario_cfg: Any) -> list[tuple[str, ...]]:
-    """Fig. RCS_norm's two cases in the scenario's parametrisation: both components vs the first one."""
-    from learngame.game.config import CARTESIAN, POLAR
-
-    space = POLAR if scenario_cfg.polar else CARTESIAN
-    return [tuple(space), (space[0],)]
-
-
-def rcs_figure(
-    scenario_cfg: Any,
-    t: float,
-    grid: int = 201,
-    half_width: float | None = None,
-    models: Sequence[Sequence[str]] | None = None,
-    compare: bool = False,
-    levels: int = 10,
-    title: str | None = None,
-) -> Figure:
-    """Fig. RCS_norm: the RCS norm field around the nominal obstacle at time ``t``, one panel per model.
-
-    One panel per uncertainty model in ``models`` (default: the scenario's; ``compare=True``: both
-    components vs the first one alone, Fig. RCS_norm (a) and (b)). The field is drawn with the perceptual
-    :data:`RCS_CMAP` on one colour scale from 0 to the largest value of all panels (the colour bar spans it,
-    so nothing is clipped), with ``levels`` thin contour lines; the obstacle interior is a white disc.
-    """
-    from matplotlib.colors import Normalize
-    from matplotlib.ticker import MaxNLocator
-
-    if compare:
-        models = compare_models(scenario_cfg)
-    models = [tuple(m) for m in (models or [tuple(scenario_cfg.uncertainty)])]
-    fields = [rcs_norm_field(scenario_cfg, t, grid, half_width, m) for m in models]
-    vmax = max(float(f["norm"][~f["inside"]].max(initial=0.0)) for f in fields)
-    norm = Normalize(0.0, vmax if vmax > 0 else 1.0)
-    fig = _new_figure(4.4 * len(models) + 1.0, 4.4, layout="constrained")
-    axes = fig.subplots(1, len(models), squeeze=False)[0]
-    mesh = None
-    r_o = float(scenario_cfg.r_o)
-    for ax, m, f in zip(axes, models, fields):
-        z = np.where(f["inside"], np.nan, f["norm"])
-        mesh = ax.pcolormesh(f["x1"], f["x2"], z, cmap=RCS_CMAP, norm=norm, shading="nearest", rasterized=True)
-        if vmax > 0:
-            ax.contour(f["x1"], f["x2"], z, levels=np.linspace(0, vmax, levels + 1)[1:-1], colors="white",
-                       linewidths=0.4, alpha=0.6)
-        ax.add_patch(Circle(tuple(f["centre"]), r_o, fc="white", ec="black", lw=1.0, zorder=3))
-        ax.plot(*f["centre"], "+", color="black", ms=6, zorder=4)
-        ax.set_aspect("equal", adjustable="box")
-        _label_axes(ax)
-        ax.set_title(_model_label(m), fontsize=10)
-    cbar = fig.colorbar(mesh, ax=list(axes), label=r"$\|S_\gamma\|$", shrink=0.9)
-    if vmax > 0:  # round ticks plus the maximum itself, so the top of the bar is readable
-        ticks = MaxNLocator(5).tick_values(0.0, vmax)
-        ticks = [float(v) for v in ticks if 0.0 <= v <= 0.93 * vmax] + [vmax]
-        cbar.set_ticks(ticks, labels=[f"{v:.3g}" for v in ticks])
-    fig.suptitle(title or rf"RCS norm $\|S_\gamma\|$ around the nominal obstacle (+) at t = {float(t):g} {TIME_UNIT}")
-    return fig
-
-
-def plot_rcs_field(
-    scenario_cfg: Any,
-    t: float,
-    path: str | Path,
-    grid: int = 201,
-    half_width: float | None = None,
-    models: Sequence[Sequence[str]] | None = None,
-    compare: bool = False,
-    levels: int = 10,
-    title: str | None = None,
-) -> Path:
-    """:func:`rcs_figure` saved as a PNG; returns the path."""
-    return _save(rcs_figure(scenario_cfg, t, grid, half_width, models, compare, levels, title), path)
