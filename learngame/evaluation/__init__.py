@@ -11,7 +11,8 @@ Modules: :mod:`~learngame.evaluation.stats` (the statistics, numpy/scipy/statsmo
 :mod:`~learngame.evaluation.metrics` (episode metrics), :mod:`~learngame.evaluation.imitation` (distillation
 metrics; ``heading_error_deg`` is pure tensor math), :mod:`~learngame.evaluation.config` (suites),
 :mod:`~learngame.evaluation.suite` (scenarios, entries, batched play), :mod:`~learngame.evaluation.harness`
-(``evaluate``), :mod:`~learngame.evaluation.report` (report, claims table), :mod:`~learngame.evaluation.figures`,
+(``evaluate``), :mod:`~learngame.evaluation.report` (report, claims table; figures: :mod:`learngame.plotting.evaluation`),
+:mod:`~learngame.evaluation.cells` (table cells),
 :mod:`~learngame.evaluation.shield_report` (the safety shield's section: intervention rates, collision causes).
 The names below load lazily, so ``from learngame.evaluation.stats import rate`` imports no harness.
 
