@@ -12,8 +12,9 @@ numpy in and out:
   (``|v| = v_c``); a zero or non-finite command is refused (``learngame.game.referee.ActionError``);
 - reward: the agent's side of the zero-sum reward documented in :mod:`learngame.envs.game_env`;
 - ``terminated`` on capture/collision, ``truncated`` on timeout (``t_max``; no extra TimeLimit);
-- ``render_mode="rgb_array"``: a matplotlib (Agg) frame with the paper's colours (pursuer blue, evader red,
-  nominal obstacle blue circle, true obstacle red circle, initial obstacle dashed black).
+- ``render_mode="rgb_array"``: a 320 x 320 frame of :func:`learngame.plotting.scene.render_frame` with the paper's
+  colours (pursuer blue, evader red, nominal obstacle blue circle, true obstacle red circle, initial obstacle
+  dashed black), the paths so far, the time and the outcome.
 
 The simulation runs on ``device`` (``gym.make(..., device="cuda")``); numpy crosses the boundary on the CPU.
 One game per step means tiny tensors, so ``reset`` and ``step`` run under the library's thread policy
@@ -110,7 +111,6 @@ class GameViewEnv(gym.Env):
         self.params = None
         self.state = None
         self._trail: list[tuple[np.ndarray, np.ndarray]] = []
-        self._fig = None
 
     # ----------------------------------------------------------------------------------------------
     def _obs(self) -> np.ndarray:
@@ -165,42 +165,15 @@ class GameViewEnv(gym.Env):
             return None
         if self.state is None:
             raise RuntimeError("call reset() before render()")
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-        from matplotlib.patches import Circle
+        from learngame.plotting.scene import render_frame
 
-        if self._fig is None:
-            self._fig = Figure(figsize=(4, 4), dpi=80)
-            FigureCanvasAgg(self._fig)
-        fig = self._fig
-        fig.clear()
-        ax = fig.add_subplot(1, 1, 1)
         p = self.params
-        r_o = float(p["r_o"][0])
-        w_nom, w_true = (w[0].cpu().numpy() for w in obstacles(self.state, p))
-        w0 = p["x_w0"][0].cpu().numpy()
+        w_nom, w_true = (w[0] for w in obstacles(self.state, p))
         xp = np.stack([a for a, _ in self._trail])
         xe = np.stack([b for _, b in self._trail])
-        ax.plot(xp[:, 0], xp[:, 1], "b-", lw=1.5)
-        ax.plot(xe[:, 0], xe[:, 1], "r-", lw=1.5)
-        ax.plot(*xp[-1], "bo", ms=6)
-        ax.plot(*xe[-1], "ro", ms=6)
-        ax.add_patch(Circle(tuple(w0), r_o, fill=False, ls="--", ec="k", lw=1.0))
-        ax.add_patch(Circle(tuple(w_nom), r_o, fill=False, ec="b", lw=1.5))
-        ax.add_patch(Circle(tuple(w_true), r_o, fill=False, ec="r", lw=1.5))
-        pts = np.concatenate([xp, xe, np.stack([w0, w_nom, w_true])])
-        lo, hi = pts.min(0) - r_o - 0.2, pts.max(0) + r_o + 0.2
-        half = float((hi - lo).max()) / 2
-        mid = (lo + hi) / 2
-        ax.set_xlim(mid[0] - half, mid[0] + half)
-        ax.set_ylim(mid[1] - half, mid[1] + half)
-        ax.set_aspect("equal")
-        ax.set_title(f"t = {float(self.state['t'][0]):.2f}  {self._info()['outcome']}", fontsize=9)
-        fig.canvas.draw()
-        return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-
-    def close(self) -> None:
-        self._fig = None
+        label = f"t = {float(self.state['t'][0]):.2f}  {self._info()['outcome']}"
+        return render_frame(xp[-1], xe[-1], w_nom, w_true, float(p["r_o"][0]), p["x_w0"][0], path_p=xp[:-1],
+                            path_e=xe[:-1], size=320, label=label)
 
 
 class PursuerEnv(GameViewEnv):

@@ -459,12 +459,14 @@ def render_frame(
     path_e: Any = None,
     extent: Sequence[float] | None = None,
     size: int = 256,
+    label: str | None = None,
 ) -> np.ndarray:
-    """One RGB frame ``uint8 [size, size, 3]`` of the game (for ``render_mode="rgb_array"``).
+    """One RGB frame ``uint8 [size, size, 3]`` of the game (the gymnasium views' ``render_mode="rgb_array"``).
 
     ``x_p, x_e, x_w_nom, x_w_true, x_w0`` are 2-vectors (tensors or arrays; ``x_w_nom``/``x_w_true``
     may be ``None``), ``path_p/path_e`` optional ``[K, 2]`` histories, ``extent`` optional
-    ``(x1_min, x1_max, x2_min, x2_max)``; by default a square around all drawn objects.
+    ``(x1_min, x1_max, x2_min, x2_max)``; by default a square around all drawn objects. ``label``: a line of
+    text at the top of the frame (e.g. the time and the outcome).
     """
     pts = [to_numpy(x_p).reshape(1, 2), to_numpy(x_e).reshape(1, 2)]
     pp = to_numpy(path_p).reshape(-1, 2) if path_p is not None else pts[0]
@@ -487,6 +489,8 @@ def render_frame(
     ax.set_ylim(extent[2], extent[3])
     ax.set_aspect("equal", adjustable="box")
     ax.set_axis_off()
+    if label:
+        ax.text(0.5, 0.98, label, transform=ax.transAxes, ha="center", va="top", fontsize=8)
     fig.canvas.draw()
     rgba = np.asarray(fig.canvas.buffer_rgba())
     return np.ascontiguousarray(rgba[..., :3]).astype(np.uint8)
