@@ -26,7 +26,7 @@ import sys
 from pathlib import Path
 
 # learngame.paper.run (torch, the experts) is imported inside run(); the case table is cheap (no torch).
-from learngame.paper.cases import CASE_NAMES
+from learngame.paper.cases import CASE_NAMES, select_cases
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -83,10 +83,7 @@ def parse_cases(text: str | None) -> list[str] | None:
     if not any(names):
         raise ConfigError(f"--cases: no case named in {text!r}; leave --cases out for all eight, or name some of: "
                           f"{', '.join(CASE_NAMES)}")
-    names = [n for n in names if n]
-    for n in names:
-        if n not in CASE_NAMES:
-            raise ConfigError(f"--cases: unknown case {n!r}; choose from {', '.join(CASE_NAMES)}")
+    names = [c.name for c in select_cases([n for n in names if n])]  # an unknown name: get_case's error
     dup = next((n for i, n in enumerate(names) if n in names[:i]), None)
     if dup is not None:
         raise ConfigError(f"--cases: {dup} is given twice (each case runs once and has one figure)")
