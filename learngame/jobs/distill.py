@@ -47,10 +47,11 @@ from learngame.game.config import DistributionConfig, ScenarioConfig, StrategySp
 from learngame.game.info import PLAYERS
 from learngame.infra.config import ConfigError, at_least, load_config, to_dict
 from learngame.infra.runs import seed_everything
+from learngame.plotting.training import Panel, plot_curves
 from learngame.policies.features import policy_input_dim
 from learngame.policies.mlp import HeadingPolicy, PolicyConfig, PolicyStrategy, normalization_stats
 from learngame.policies.schedules import BetaScheduleConfig
-from learngame.training import HEADING_LOSSES, BCLoss, OptimSettings, Panel, TrainingRun, evaluate_split, plot_curves
+from learngame.training import HEADING_LOSSES, BCLoss, OptimSettings, TrainingRun, evaluate_split
 from learngame.training.bookkeeping import RunSettings, expert_source_digest, make_logger, restore_rng, rng_state
 from learngame.training.dagger import Aggregate, collect
 from learngame.training.fit import fit

@@ -59,6 +59,7 @@ from learngame.game.info import OTHER, PLAYERS, info_for
 from learngame.game.scenario import dtype_of, sample_params
 from learngame.infra.config import ConfigError, at_least, load_config, to_dict
 from learngame.infra.runs import seed_everything
+from learngame.plotting.training import Panel, plot_curves
 from learngame.policies.checkpoint import (
     CHECKPOINT,
     checkpoint_provenance,
@@ -74,7 +75,6 @@ from learngame.training import (
     EvaderObjective,
     GameBatch,
     OptimSettings,
-    Panel,
     PursuerObjective,
     Side,
     TrainingRun,
@@ -82,7 +82,6 @@ from learngame.training import (
     make_logger,
     make_optimizer,
     make_scheduler,
-    plot_curves,
     rollout_window,
     total_loss,
     with_true_rho,

@@ -10,7 +10,7 @@
 - :mod:`~learngame.training.dagger`: DAgger's relabelled closed-loop rollouts and the aggregated dataset.
 - :mod:`~learngame.training.samples`: distillation samples from / to stored datasets (mirroring, memory inputs).
 - :mod:`~learngame.training.shac`: a fine-tuning round's world, loss object and held-out evaluation.
-- :mod:`~learngame.training.plots`: learning-curve figures.
+- learning-curve figures: :mod:`learngame.plotting.training`.
 - the true obstacle velocity drawn around ``rho_bar`` is :mod:`learngame.game.uncertainty` (re-exported here), the
   one sampler that the evaluation harness uses too; evaluation games and their statistics are
   :mod:`learngame.evaluation` (the trainers' ``--evaluate`` modes call it).
@@ -38,7 +38,6 @@ from learngame.training.losses import (
     cosine_loss,
     total_loss,
 )
-from learngame.training.plots import Panel, plot_curves
 
 __all__ = [
     "HEADING_LOSSES",
@@ -48,7 +47,6 @@ __all__ = [
     "EvaderObjective",
     "GameBatch",
     "OptimSettings",
-    "Panel",
     "PursuerLoss",
     "PursuerObjective",
     "Side",
@@ -65,7 +63,6 @@ __all__ = [
     "LOGGERS",
     "make_optimizer",
     "make_scheduler",
-    "plot_curves",
     "pursuer_world",
     "rollout_episodes",
     "rollout_window",
