@@ -23,7 +23,6 @@ for _v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 import argparse  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
-import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -37,31 +36,11 @@ from benchmarks.peers.peer_strategy import PeerStrategy  # noqa: E402
 from benchmarks.peers.stats import fmt, rate_ci, ratio_ci  # noqa: E402
 from learngame.game.config import load_game_config  # noqa: E402
 from learngame.game.scenario import scenario_params  # noqa: E402
+from learngame.rollout import Timed  # noqa: E402
 from learngame.simulate import simulate, summarize  # noqa: E402
 from learngame.strategies.base import Strategy  # noqa: E402
 
 CASES = ("DOC_colli", "Decept_colli", "Desensi_NoDecept_2")
-
-
-class Timed(Strategy):
-    """Records the wall time of every decision call of the wrapped strategy (batch 1: one decision each)."""
-
-    def __init__(self, inner: Strategy):
-        self.inner = inner
-        self.player = inner.player  # type: ignore[misc]
-        self.times: list[float] = []
-
-    def reset(self, info, mask=None) -> None:
-        self.inner.reset(info, mask)
-
-    def act(self, info):
-        return self.act_rows(info, None)
-
-    def act_rows(self, info, rows):
-        t0 = time.perf_counter()
-        out = self.inner.act_rows(info, rows)
-        self.times.append((time.perf_counter() - t0) / max(info.shape[0], 1))
-        return out
 
 
 def play(cfg, player: str, own: Strategy):
@@ -73,7 +52,8 @@ def play(cfg, player: str, own: Strategy):
     pair = (timed, opp) if player == "pursuer" else (opp, timed)
     params = scenario_params(cfg.scenario, 1)
     traj = simulate(params, *pair, mode=cfg.scenario.event_mode)
-    return timed.times, summarize(traj)[0], traj
+    lat = timed.latency
+    return [t / n for t, n in zip(lat.seconds, lat.rows)], summarize(traj)[0], traj
 
 
 def bench_case(case: str, player: str, reps: int, peers: dict, t_max: float | None) -> dict:

@@ -28,7 +28,6 @@ for _v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 import argparse  # noqa: E402
 import hashlib  # noqa: E402
 import json  # noqa: E402
-import shutil  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -101,10 +100,6 @@ def run_worker(root: Path, batch: int, overrides: list[str]) -> dict:
     return res
 
 
-def _short_head(root: Path) -> str:
-    return subprocess.run(["git", "-C", str(root), "rev-parse", "--short=10", "HEAD"], capture_output=True,
-                          text=True).stdout.strip()
-
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -120,34 +115,21 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     sys.path.insert(0, str(REPO))
     from benchmarks.peers.stats import fmt, paired_log_ratio_ci, proportion_ci, rate_ci
+    from benchmarks.peers.trees import comparison_trees, git_head
 
-    trees = {"current": REPO}
-    wt = None
-    if args.against and Path(args.against).is_dir():  # an existing checkout (its numba cache is kept)
-        trees[f"{Path(args.against).name}@{_short_head(Path(args.against))}"] = Path(args.against).resolve()
-    elif args.against:
-        wt = Path(tempfile.mkdtemp(prefix="bench-generate-")) / "tree"
-        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(wt), args.against], check=True,
-                       capture_output=True)
-        sha = subprocess.run(["git", "-C", str(wt), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
-        trees[f"{args.against}@{sha[:10]}"] = wt
-    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    head = git_head(REPO)
     dirty = bool(subprocess.run(["git", "-C", str(REPO), "status", "--porcelain"], capture_output=True,
                                 text=True).stdout.strip())
     print(json.dumps({"meta": {"current_head": head, "current_dirty": dirty, "argv": sys.argv[1:],
                                "load_avg": os.getloadavg()}}), flush=True)
-    runs: dict[str, list[dict]] = {k: [] for k in trees}
-    try:
+    with comparison_trees(REPO, args.against, "bench-generate-") as trees:
+        runs: dict[str, list[dict]] = {k: [] for k in trees}
         for _ in range(args.reps):
             for name, root in trees.items():
                 r = run_worker(root, args.batch_size, args.overrides)
                 r["tree"] = name
                 print(json.dumps(r), flush=True)
                 runs[name].append(r)
-    finally:
-        if wt is not None:
-            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(wt)], capture_output=True)
-            shutil.rmtree(wt.parent, ignore_errors=True)
     rows = []
     for name, rs in runs.items():
         per = [r["wall_s"] / r["decisions"] for r in rs]

@@ -36,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from learngame.game.config import DistributionConfig, ScenarioConfig  # noqa: E402
 from learngame.game.scenario import sample_params  # noqa: E402
-from learngame.rollout import Record, rollout  # noqa: E402
+from learngame.rollout import Record, Timed, rollout  # noqa: E402
 from learngame.shield.geometry import lookahead_model, project_heading, unit  # noqa: E402
 from learngame.shield.strategy import ShieldedStrategy, ShieldSettings  # noqa: E402
 from learngame.strategies.base import Flee, PurePursuit, Strategy  # noqa: E402
@@ -46,26 +46,6 @@ PLAYERS = {
     "pursuer": {"checkpoint": "checkpoints/pursuer_risk_dagger.pt", "expert": "rhc", "opponent": Flee},
     "evader": {"checkpoint": "checkpoints/evader_ed_dagger.pt", "expert": "deceptive", "opponent": PurePursuit},
 }
-
-
-class _Timed(Strategy):
-    """The wrapped policy, timed inside the shield (so the shield's own share of a call is measured)."""
-
-    def __init__(self, inner: Strategy) -> None:
-        self.inner, self.player, self.seconds = inner, inner.player, []  # type: ignore[misc]
-        self.spec = getattr(inner, "spec", None)
-
-    def reset(self, info, mask=None):
-        self.inner.reset(info, mask)
-
-    def act(self, info):
-        return self.act_rows(info, None)
-
-    def act_rows(self, info, rows):
-        t0 = time.perf_counter()
-        out = self.inner.act_rows(info, rows)
-        self.seconds.append(time.perf_counter() - t0)
-        return out
 
 
 def _ci(samples: tuple[np.ndarray, ...], stat, seed: int) -> list[float]:
@@ -83,8 +63,8 @@ def _stats(x: np.ndarray) -> dict[str, float]:
             "p95_us": float(np.quantile(x, 0.95) * 1e6) if x.size else float("nan")}
 
 
-def _shielded(player: str, ckpt: str, backend: str, margin: float, lookahead: int) -> tuple[ShieldedStrategy, _Timed]:
-    inner = _Timed(make_strategy(player, f"checkpoint:{ckpt}"))
+def _shielded(player: str, ckpt: str, backend: str, margin: float, lookahead: int) -> tuple[ShieldedStrategy, Timed]:
+    inner = Timed(make_strategy(player, f"checkpoint:{ckpt}"))
     s = ShieldedStrategy(player, inner, ShieldSettings(lookahead=lookahead, margin=margin, backend=backend))
     s.spec = f"shielded:checkpoint:{ckpt}"
     return s, inner
@@ -165,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
                 res = _play(player, s, cfg["opponent"](), p1, args.decisions, record=backend == "auto")
                 tot = np.asarray(res.latency[player].seconds)
                 lat[key] += tot.tolist()
-                sink += (tot - np.asarray(inner.seconds)).tolist()
+                sink += (tot - np.asarray(inner.latency.seconds)).tolist()
                 if backend == "auto":
                     iv = res.decisions[player, "out", "intervened"].numpy()
                     inter += iv.tolist()
@@ -218,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
                 s, inner = _shielded(player, ckpt, backend, args.margin, args.lookahead)
                 lat = _play(player, s, cfg["opponent"](), pb, args.decisions).latency[player]
                 n = np.asarray(lat.rows, dtype=float)
-                tot, own = np.asarray(lat.seconds) / n, (np.asarray(lat.seconds) - np.asarray(inner.seconds)) / n
+                tot, own = np.asarray(lat.seconds) / n, (np.asarray(lat.seconds) - np.asarray(inner.latency.seconds)) / n
                 brow[name] = {"decision_us_median": float(np.median(tot) * 1e6),
                               "decision_us_p95": float(np.quantile(tot, 0.95) * 1e6), "calls": int(n.size),
                               "added_us_median": float(np.median(own) * 1e6),

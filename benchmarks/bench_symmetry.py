@@ -23,7 +23,6 @@ for _v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 import argparse  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
-import shutil  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -118,10 +117,6 @@ def _value(v: str):
         return v
 
 
-def _short_head(root: Path) -> str:
-    return subprocess.run(["git", "-C", str(root), "rev-parse", "--short=10", "HEAD"], capture_output=True,
-                          text=True).stdout.strip()
-
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -137,27 +132,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.worker:
         worker(args.starts, args.backend, json.loads(args.settings_json), args.out_json)
         return 0
+    sys.path.insert(0, str(REPO))
+    from benchmarks.peers.trees import comparison_trees, git_head
+
     settings = {k: _value(v) for k, v in (o.split("=", 1) for o in args.overrides)}
-    trees = {"current": REPO}
-    wt = None
-    if args.against and Path(args.against).is_dir():  # an existing checkout (its numba cache is kept)
-        trees[f"{Path(args.against).name}@{_short_head(Path(args.against))}"] = Path(args.against).resolve()
-    elif args.against:
-        wt = Path(tempfile.mkdtemp(prefix="bench-symmetry-")) / "tree"
-        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(wt), args.against], check=True,
-                       capture_output=True)
-        sha = subprocess.run(["git", "-C", str(wt), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
-        trees[f"{args.against}@{sha[:10]}"] = wt
-    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    head = git_head(REPO)
     print(json.dumps({"meta": {"current_head": head, "argv": sys.argv[1:], "load_avg": os.getloadavg()}}), flush=True)
     res = {}
-    try:
+    with comparison_trees(REPO, args.against, "bench-symmetry-") as trees:
         for name, root in trees.items():
             res[name] = run_worker(root, args.starts, args.backend, settings if name == "current" else {})
-    finally:
-        if wt is not None:
-            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(wt)], capture_output=True)
-            shutil.rmtree(wt.parent, ignore_errors=True)
     names = list(res)
     first = res[names[0]]
     ok = {n: 0 for n in names}

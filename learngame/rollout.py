@@ -431,6 +431,31 @@ class RowSplit(Strategy):
         return TensorDict({"action": action}, batch_size=info.batch_size, device=info.device)
 
 
+class Timed(Strategy):
+    """``inner``, with every call timed into :attr:`latency` (one :class:`Latency` entry per call).
+
+    For timing a strategy where the rollout cannot: inside another strategy (the policy inside a shield, to
+    measure the shield's own share) or outside :func:`rollout` (benchmarks of a loop of their own)."""
+
+    def __init__(self, inner: Strategy) -> None:
+        self.inner = inner
+        self.player = inner.player  # type: ignore[misc]
+        self.spec = getattr(inner, "spec", None)
+        self.latency = Latency()
+
+    def reset(self, info: TensorDict, mask: Tensor | None = None) -> None:
+        self.inner.reset(info, mask)
+
+    def act(self, info: TensorDict) -> TensorDict:
+        return self.act_rows(info, None)
+
+    def act_rows(self, info: TensorDict, rows: Tensor | None) -> TensorDict:
+        t0 = time.perf_counter()
+        out = self.inner.act_rows(info, rows)
+        self.latency.add(max(info.shape[0], 1), time.perf_counter() - t0)
+        return out
+
+
 class ExpertMixture(Strategy):
     """DAgger's executed policy ``beta pi* + (1 - beta) pi_hat``, drawn per row and step.
 
