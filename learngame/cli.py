@@ -45,13 +45,14 @@ COMMANDS = {
     "distill": ("distill", "distil neural policies from the experts (BC / DAgger)"),
     "evaluate": ("evaluate", "evaluate strategies against each other (paired, Monte Carlo, intervals, report)"),
     "finetune": ("finetune", "fine-tune distilled policies through differentiable rollouts (RCS risk penalty)"),
+    "pipeline": ("pipeline", "generate -> distill -> fine-tune -> evaluate from one config (checkpoints + report)"),
     "exploit": ("exploit", "best responses to a strategy (learned / planned) and its exploitability, paired intervals"),
     "export": ("export", "export a policy checkpoint as an ONNX / TorchScript / torch.export program"),
     "configs": ("configs", "list the shipped configs and checkpoints (names usable as --config / checkpoint:)"),
     "compile": ("compile", "compile the RHC experts' numba solvers now (once per install; otherwise at first use)"),
 }
 
-RESUMABLE = {"generate", "distill"}
+RESUMABLE = {"generate", "distill", "pipeline"}
 """Commands whose interrupted runs ``--resume`` continues (named in the Ctrl-C line)."""
 
 

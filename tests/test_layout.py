@@ -37,6 +37,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("learngame.limits",),  # work bounds of the commands
     ("learngame.exploit",),  # best responses and exploitability (plays through evaluation; the trainer handed in)
     ("learngame.jobs", "learngame.jobs.generate", "learngame.jobs.distill", "learngame.jobs.finetune"),  # the recipes
+    ("learngame.jobs.pipeline",),  # the one recipe made of recipes (generate -> distill -> finetune -> evaluate)
     ("learngame.commands",),  # one module per CLI subcommand
     ("learngame.cli", "learngame"),  # the CLI and the lazy facade
     ("learngame.__main__",),  # python -m learngame
@@ -177,6 +178,8 @@ def test_imports_only_go_down():
     ("learngame.experts.problems", "from learngame.policies import features\n", "independent"),
     ("learngame.evaluation.stats", "from learngame.jobs.distill import distill\n", "CLI only"),
     ("learngame.jobs.distill", "from learngame.jobs.generate import chunk_seed\n", "independent"),  # job -> job
+    ("learngame.jobs.finetune", "    from learngame.jobs.pipeline import plan\n", "upward"),  # a job -> the pipeline
+    ("learngame.evaluation.harness", "    from learngame.jobs.pipeline import plan\n", "CLI only"),
     ("learngame.rollout", "from learngame.progress import say\n", "no such module"),
     ("learngame.cli", "    from learngame import runs\n", "no such module"),  # runs moved to learngame.infra
 ])
