@@ -98,13 +98,16 @@ class PipelineConfig:
     device: str | None = None
     """Torch device of every stage (``null``: each stage config's own)."""
     stages: dict[str, Any] = field(default_factory=dict)
-    """Stage name -> :class:`StageConfig`, in run order."""
+    """Stage name -> :class:`StageConfig`, in run order (``null`` drops a stage of an ``inherit:`` base)."""
     checkpoints: dict[str, str] = field(default_factory=dict)
-    """Published file name -> stage output (``S``, ``S.bc``, ``S.pursuer`` ...), copied to ``<out>/checkpoints/``."""
+    """Published file name -> stage output (``S``, ``S.bc``, ``S.pursuer`` ...), copied to ``<out>/checkpoints/``
+    (``null`` drops an inherited entry)."""
 
     def __post_init__(self) -> None:
         built = {}
         for name, st in dict(self.stages).items():
+            if st is None:  # dropped by this file (a stage of an inherited base config)
+                continue
             if isinstance(st, StageConfig):
                 built[name] = st
             elif isinstance(st, dict):
@@ -112,6 +115,7 @@ class PipelineConfig:
             else:
                 raise ConfigError(f"stages.{name}: expected a mapping (job, config, overrides ...), got {quote(st)}")
         self.stages = built
+        self.checkpoints = {k: v for k, v in dict(self.checkpoints).items() if v is not None}
 
     def validate(self) -> None:
         if not self.stages:
@@ -292,6 +296,13 @@ def plan(cfg: PipelineConfig, out: str | Path | None = None) -> list[Stage]:
         by_name[name] = stage
     for fname, ref in cfg.checkpoints.items():
         resolve_output(by_name, ref, "final", f"checkpoints.{fname}")
+    order = {s.name: i for i, s in enumerate(stages)}
+    for i, s in enumerate(stages):  # an evaluation plays only files published by the stages before it
+        if s.job == "evaluate":
+            before = {f: root / "checkpoints" / f for f, ref in cfg.checkpoints.items()
+                      if order[split_reference(ref)[0]] < i}
+            s.inputs = sorted({split_reference(cfg.checkpoints[f])[0] for f in before}, key=order.get)
+            own_checkpoints(s, before)
     return stages
 
 

@@ -1,0 +1,38 @@
+# The whole chain on a small default, every stage with the real experts (RHC pursuer P_o..P_r with sampled Q,
+# RHC evader E_o, deceptive evader E_d): the shipped recipe (shipped.yaml) with every size cut down.
+# Aim: under 30 min on 2 shared cores; README's "Pipeline" section has the measured times.
+#   learngame pipeline --config configs/pipeline/small.yaml --out runs/pipeline-small
+#   learngame pipeline --config configs/pipeline/small.yaml --out runs/pipeline-small --resume   # after a kill
+inherit: shipped.yaml
+name: pipeline-small
+out: runs/pipeline-small
+stages:
+  data:
+    overrides: [episodes=256, batch_size=128]
+  data_ed:
+    overrides: [episodes=96, batch_size=96]
+  pursuer:
+    overrides: [policy.memory=false, dagger.episodes=32, eval.episodes=24]
+  pursuer_refit:
+    overrides: [dagger.rounds=0, eval.episodes=24]
+  evader_eo:
+    overrides: [dagger.episodes=32, eval.episodes=24]
+  evader_eo_refit:
+    overrides: [dagger.rounds=0, eval.episodes=24]
+  evader_ed:
+    overrides: [dagger.episodes=32, eval.episodes=24]
+  finetune_pursuer:
+    overrides: [iterations=300, eval.episodes=64, eval.every=50]
+  ablation_risk_on_margin_m: null
+  ablation_risk_off_margin_m: null
+  ablation_risk_on_margin_0: null
+  ablation_risk_off_margin_0: null
+  finetune_evader_ed:
+    overrides: [iterations=300, eval.episodes=64, eval.every=50]
+  evaluate:
+    config: configs/pipeline/suites/small.yaml
+checkpoints:
+  pursuer_ablation_risk_on_margin_m.pt: null
+  pursuer_ablation_risk_off_margin_m.pt: null
+  pursuer_ablation_risk_on_margin_0.pt: null
+  pursuer_ablation_risk_off_margin_0.pt: null
