@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
               f"{a[0]['load_before'][0]:.2f} -> {a[-1]['load_after'][0]:.2f} |")
     t = record["total"]
     print(f"| total ({t['stages_done']}/{t['stages']} stages) | | {t['wall_s']:.1f} | {t['cpu_s']:.1f} | |")
-    for fname, c in record["checkpoints"].items():
+    for c in record["checkpoints"].values():
         print(f"{c['path']}  <- {c['from']}  sha256 {c['sha256'][:16]}")
     print(f"pipeline.json: {out}/pipeline.json" + ("" if record["complete"] else " (not every stage has run yet)"))
     return 0

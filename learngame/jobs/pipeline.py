@@ -363,7 +363,7 @@ def run_generate(stage: Stage, progress: bool) -> None:
     generate(cfg, resume=resume)
     summary = json.loads((stage.dir / "summary.json").read_text())
     if not summary.get("complete"):
-        raise RuntimeError(f"stage {stage.name}: the dataset in {stage.dir} is incomplete ({summary})")
+        raise ValueError(f"stage {stage.name}: the dataset in {stage.dir} is incomplete ({summary})")
 
 
 def run_distill(stage: Stage, progress: bool) -> None:
@@ -470,10 +470,11 @@ def _read_json(path: Path) -> dict[str, Any] | None:
 
 
 def _verified(stage: Stage, marker: dict[str, Any]) -> bool:
-    """Whether the outputs a stage's marker lists are still there with the same bytes."""
-    for rec in marker.get("outputs", {}).values():
-        p = Path(rec["path"])
-        if not p.exists() or (p.is_file() and file_sha256(p) != rec["sha256"]):
+    """Whether the outputs a stage's marker lists are still where the plan puts them, with the same bytes (a
+    moved ``<out>`` still resumes: the files are found by the plan, not by the paths written in the marker)."""
+    for key, rec in marker.get("outputs", {}).items():
+        p = stage.outputs.get(key)
+        if p is None or not p.exists() or (p.is_file() and file_sha256(p) != rec["sha256"]):
             return False
     return True
 
@@ -529,8 +530,8 @@ def run_pipeline(cfg: PipelineConfig, out: str | Path | None = None, resume: boo
         if s.name in done:
             m = record["stages"][s.name]
             if not _verified(s, m):
-                raise RuntimeError(f"stage {s.name}: its outputs changed since {marker} was written; rerun it "
-                                   f"(delete the marker) or start the pipeline again with --overwrite")
+                raise ValueError(f"stage {s.name}: its outputs changed since {marker} was written; rerun it "
+                                 "(delete the marker) or start the pipeline again with --overwrite")
             print(f"[pipeline] {s.name}: done before ({m.get('wall_s', 0):.0f} s), skipped", file=sys.stderr, flush=True)
             continue
         print(f"[pipeline] {s.name}: {command_line(s)}", file=sys.stderr, flush=True)
