@@ -2,7 +2,8 @@
 
 :data:`LAYERS` is the one statement of the order, lowest first. A module may import modules of its own entry
 and of every layer below its own; the entries of one layer are siblings that must not import each other; the
-jobs (the recipes) are imported by nothing but the CLI. Every ``import`` counts, function-level ones included
+jobs (the recipes) are imported by nothing but the CLI, except by the pipeline (``learngame.jobs.pipeline``), the one
+recipe made of recipes, which sits in a layer of its own above the jobs it composes. Every ``import`` counts, function-level ones included
 (a deferred import is a dependency all the same), read from the AST, so the check needs no import of torch.
 Each module must have a layer and each ``learngame`` name it imports must exist in this tree
 (an import of a moved module would otherwise resolve, in a development venv, to another checkout).
