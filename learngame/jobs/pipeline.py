@@ -22,6 +22,9 @@ Wiring. Stage ``S`` runs in ``<out>/S/``. Later stages name earlier ones instead
 ``seed`` replaces the seed of every training stage (generate, distill, finetune); an evaluation keeps its
 suite's seed (the acceptance seed is never a training seed). ``device`` goes to every stage.
 
+The run folder holds ``config.yaml`` (this config, resolved), ``stages.yaml`` (every stage's job config with the
+pipeline's seed, device and wiring applied), ``meta.json`` (versions, commit, command) and ``pipeline.json``.
+
 Resuming. A stage ends by writing ``<out>/stages/<S>.json`` atomically (its wall and CPU seconds, the load
 average, its outputs with their SHA-256): ``--resume`` skips every stage with that marker (after checking its
 outputs' hashes) and continues the interrupted one where the job can (generate: its chunks; distill: its
@@ -517,6 +520,8 @@ def run_pipeline(cfg: PipelineConfig, out: str | Path | None = None, resume: boo
         run.meta["resumed"] = list(previous.get("resumed") or []) + [{"time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                                                                      "command": list(sys.argv)}]
         run._write_meta()
+    run.write_config({s.name: {"job": s.job, "config": s.config_path, "overrides": s.overrides, "resolved": s.cfg}
+                      for s in stages}, "stages.yaml")  # every stage's job config as it runs
     record: dict[str, Any] = {"name": cfg.name, "seed": cfg.seed, "out": str(root), "stages": {}, "checkpoints": {}}
     published: dict[str, Path] = {}
     for s in stages:
