@@ -12,23 +12,23 @@ stages:
   data_ed:
     overrides: [episodes=96, batch_size=96]
   pursuer:
-    overrides: [policy.memory=false, dagger.episodes=32, eval.episodes=24]
+    overrides: [policy.memory=false, dagger.episodes=24, eval.episodes=12]
   pursuer_refit:
-    overrides: [dagger.rounds=0, eval.episodes=24]
+    overrides: [dagger.rounds=0, eval.episodes=12]
   evader_eo:
-    overrides: [dagger.episodes=32, eval.episodes=24]
+    overrides: [dagger.episodes=24, eval.episodes=12]
   evader_eo_refit:
-    overrides: [dagger.rounds=0, eval.episodes=24]
+    overrides: [dagger.rounds=0, eval.episodes=12]
   evader_ed:
-    overrides: [dagger.episodes=32, eval.episodes=24]
+    overrides: [dagger.episodes=24, eval.episodes=12]
   finetune_pursuer:
-    overrides: [iterations=300, eval.episodes=64, eval.every=50]
+    overrides: [iterations=300, eval.episodes=32, eval.every=50]
   ablation_risk_on_margin_m: null
   ablation_risk_off_margin_m: null
   ablation_risk_on_margin_0: null
   ablation_risk_off_margin_0: null
   finetune_evader_ed:
-    overrides: [iterations=300, eval.episodes=64, eval.every=50]
+    overrides: [iterations=300, eval.episodes=32, eval.every=50]
   evaluate:
     config: configs/pipeline/suites/small.yaml
 checkpoints:

@@ -26,9 +26,11 @@ The run folder holds ``config.yaml`` (this config, resolved), ``stages.yaml`` (e
 pipeline's seed, device and wiring applied), ``meta.json`` (versions, commit, command) and ``pipeline.json``.
 
 Resuming. A stage ends by writing ``<out>/stages/<S>.json`` atomically (its wall and CPU seconds, the load
-average, its outputs with their SHA-256): ``--resume`` skips every stage with that marker (after checking its
-outputs' hashes) and continues the interrupted one where the job can (generate: its chunks; distill: its
-last epoch); a fine-tuning or evaluation stage starts again. ``pipeline.json`` gathers the markers, the
+average, its job config, its outputs with their SHA-256): ``--resume`` skips every stage with that marker (after
+checking that its job config is the same and its outputs hash the same; otherwise one line names the stage and
+the key) and continues the interrupted one where the job can (generate: its chunks; distill: its last epoch;
+the job's own resume refuses a changed config); a fine-tuning or evaluation stage starts again. So a
+pipeline whose later stages were edited resumes after its finished, unchanged stages. ``pipeline.json`` gathers the markers, the
 published checkpoints and the totals; wall and CPU seconds are ``time.perf_counter`` and
 ``resource.getrusage`` (``RUSAGE_SELF`` + ``RUSAGE_CHILDREN``: the evaluation's worker processes count) around
 each stage, summed over the attempts of an interrupted stage.

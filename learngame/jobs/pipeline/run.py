@@ -132,6 +132,14 @@ def tree_sha256(folder: Path) -> str:
 # ======================================================================================================
 
 
+def job_config(stage: Stage, root: Path) -> Any:
+    """The stage's job config as plain data, with the run folder written ``<out>`` (a moved run still resumes)."""
+    from learngame.infra.runs import _jsonable
+
+    text = json.dumps(_jsonable(to_dict(stage.cfg)), sort_keys=True).replace(str(root.resolve()), "<out>")
+    return json.loads(text)
+
+
 def _read_json(path: Path) -> dict[str, Any] | None:
     try:
         return json.loads(path.read_text())
@@ -172,15 +180,15 @@ def run_pipeline(cfg: PipelineConfig, out: str | Path | None = None, resume: boo
             if need not in done and need not in {x.name for x in selected}:
                 raise ConfigError(f"--stages: {s.name} reads stage {need}'s output, which is neither done nor selected")
     previous = _read_json(root / "meta.json") if resume else None
-    if resume and (root / "config.yaml").is_file():
-        import yaml
+    for s in stages:  # a finished stage is reused only if it would run the same job config now
+        m = _read_json(markers / f"{s.name}.json") if s.name in done else None
+        if m is not None and "job_config" in m:
+            from learngame.training.bookkeeping import _first_difference
 
-        from learngame.infra.runs import _jsonable
-        from learngame.training.bookkeeping import _first_difference
-
-        diff = _first_difference(_jsonable(to_dict(cfg)), yaml.safe_load((root / "config.yaml").read_text()))
-        if diff is not None:
-            raise ConfigError(f"--resume: {diff}: the config differs from the one {root} was started with")
+            diff = _first_difference(job_config(s, root), m["job_config"])
+            if diff is not None:
+                raise ConfigError(f"--resume: stages.{s.name}: {diff} differs from the finished stage's config; "
+                                  f"delete {markers / (s.name + '.json')} to run it again, or --overwrite")
     run = RunDir(cfg.name, out=root, config=cfg, seed=cfg.seed, device=cfg.device, resume=resume)
     if previous is not None:
         run.meta["start_time"] = previous.get("start_time", run.meta["start_time"])
@@ -235,7 +243,7 @@ def run_pipeline(cfg: PipelineConfig, out: str | Path | None = None, resume: boo
         m = {"job": s.job, "config": s.config_path, "overrides": s.overrides, "command": command_line(s),
              "wall_s": round(sum(a["wall_s"] for a in attempts), 3),
              "cpu_s": round(sum(a["cpu_user_s"] + a["cpu_sys_s"] for a in attempts), 3),
-             "attempts": attempts, "outputs": _outputs_record(s), **extra}
+             "attempts": attempts, "outputs": _outputs_record(s), "job_config": job_config(s, root), **extra}
         record["stages"][s.name] = m
         _write_json(marker, m)  # the marker: written last, atomically
         partial.unlink(missing_ok=True)
