@@ -173,6 +173,8 @@ def interrupted_line(args: argparse.Namespace, done: list) -> str:
     """The Ctrl-C line: what was kept and how to go on."""
     resumable = args.command in RESUMABLE and not getattr(args, "evaluate", None)
     kept = [str(p) for p, what in done if what != "removed"]
+    if args.command == "pipeline":
+        kept = kept[::-1]  # the pipeline's own folder (the oldest run), not the stage's run inside it
     if resumable and (kept or not done):  # generate keeps no run directory: its --resume starts or continues
         return "interrupted; --resume continues" + (f" ({kept[0]})" if kept else "")
     if kept:

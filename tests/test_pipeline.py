@@ -176,3 +176,13 @@ def test_entry_script_is_the_pipeline_cli(tmp_path):
     res = subprocess.run([sys.executable, str(ROOT / "trainers" / "pipeline.py"), "--config", str(TINY),
                           "--set", "bogus_key=1"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert res.returncode == 2 and "bogus_key" in res.stderr, res.stderr[-2000:]
+
+
+def test_ctrl_c_line_names_the_pipeline_folder(tmp_path):
+    import argparse
+
+    from learngame.cli import interrupted_line
+
+    done = [(tmp_path / "out" / "pursuer", "marked"), (tmp_path / "out", "marked")]  # newest first
+    line = interrupted_line(argparse.Namespace(command="pipeline"), done)
+    assert line == f"interrupted; --resume continues ({tmp_path / 'out'})"
