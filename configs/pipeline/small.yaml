@@ -1,6 +1,7 @@
 # The whole chain on a small default, every stage with the real experts (RHC pursuer P_o..P_r with sampled Q,
 # RHC evader E_o, deceptive evader E_d): the shipped recipe (shipped.yaml) with every size cut down.
-# Aim: under 30 min on 2 shared cores; README's "Pipeline" section has the measured times.
+# Measured: 34 min 42 s wall, 12 min 36 s CPU at load 5-13 on the shared 2 cores (README, "The whole chain in one
+# command"): the aim of < 30 min wall holds only on a machine less loaded than that one was.
 #   learngame pipeline --config configs/pipeline/small.yaml --out runs/pipeline-small
 #   learngame pipeline --config configs/pipeline/small.yaml --out runs/pipeline-small --resume   # after a kill
 inherit: shipped.yaml
