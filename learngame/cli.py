@@ -45,13 +45,14 @@ COMMANDS = {
     "distill": ("distill", "distil neural policies from the experts (BC / DAgger)"),
     "evaluate": ("evaluate", "evaluate strategies against each other (paired, Monte Carlo, intervals, report)"),
     "finetune": ("finetune", "fine-tune distilled policies through differentiable rollouts (RCS risk penalty)"),
+    "pipeline": ("pipeline", "generate -> distill -> fine-tune -> evaluate from one config (checkpoints + report)"),
     "exploit": ("exploit", "best responses to a strategy (learned / planned) and its exploitability, paired intervals"),
     "export": ("export", "export a policy checkpoint as an ONNX / TorchScript / torch.export program"),
     "configs": ("configs", "list the shipped configs and checkpoints (names usable as --config / checkpoint:)"),
     "compile": ("compile", "compile the RHC experts' numba solvers now (once per install; otherwise at first use)"),
 }
 
-RESUMABLE = {"generate", "distill"}
+RESUMABLE = {"generate", "distill", "pipeline"}
 """Commands whose interrupted runs ``--resume`` continues (named in the Ctrl-C line)."""
 
 
@@ -172,6 +173,8 @@ def interrupted_line(args: argparse.Namespace, done: list) -> str:
     """The Ctrl-C line: what was kept and how to go on."""
     resumable = args.command in RESUMABLE and not getattr(args, "evaluate", None)
     kept = [str(p) for p, what in done if what != "removed"]
+    if args.command == "pipeline":
+        kept = kept[::-1]  # the pipeline's own folder (the oldest run), not the stage's run inside it
     if resumable and (kept or not done):  # generate keeps no run directory: its --resume starts or continues
         return "interrupted; --resume continues" + (f" ({kept[0]})" if kept else "")
     if kept:

@@ -2,7 +2,8 @@
 
 :data:`LAYERS` is the one statement of the order, lowest first. A module may import modules of its own entry
 and of every layer below its own; the entries of one layer are siblings that must not import each other; the
-jobs (the recipes) are imported by nothing but the CLI. Every ``import`` counts, function-level ones included
+jobs (the recipes) are imported by nothing but the CLI, except by the pipeline (``learngame.jobs.pipeline``), the one
+recipe made of recipes, which sits in a layer of its own above the jobs it composes. Every ``import`` counts, function-level ones included
 (a deferred import is a dependency all the same), read from the AST, so the check needs no import of torch.
 Each module must have a layer and each ``learngame`` name it imports must exist in this tree
 (an import of a moved module would otherwise resolve, in a development venv, to another checkout).
@@ -37,6 +38,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("learngame.limits",),  # work bounds of the commands
     ("learngame.exploit",),  # best responses and exploitability (plays through evaluation; the trainer handed in)
     ("learngame.jobs", "learngame.jobs.generate", "learngame.jobs.distill", "learngame.jobs.finetune"),  # the recipes
+    ("learngame.jobs.pipeline",),  # the one recipe made of recipes (generate -> distill -> finetune -> evaluate)
     ("learngame.commands",),  # one module per CLI subcommand
     ("learngame.cli", "learngame"),  # the CLI and the lazy facade
     ("learngame.__main__",),  # python -m learngame
@@ -172,6 +174,8 @@ def test_imports_only_go_down():
     ("learngame.experts.problems", "from learngame.policies import features\n", "independent"),
     ("learngame.evaluation.stats", "from learngame.jobs.distill import distill\n", "CLI only"),
     ("learngame.jobs.distill", "from learngame.jobs.generate import chunk_seed\n", "independent"),  # job -> job
+    ("learngame.jobs.finetune", "    from learngame.jobs.pipeline import plan\n", "upward"),  # a job -> the pipeline
+    ("learngame.evaluation.harness", "    from learngame.jobs.pipeline import plan\n", "CLI only"),
     ("learngame.rollout", "from learngame.progress import say\n", "no such module"),
     ("learngame.cli", "    from learngame import runs\n", "no such module"),  # runs moved to learngame.infra
     ("learngame.plotting.scene", "from learngame.simulate import simulate\n", "upward"),  # plotting plays nothing
