@@ -523,7 +523,8 @@ class Played:
     """Raw results of a suite: per-episode outcomes of every pairing, latencies, optional trajectories."""
 
     episodes: TensorDict
-    """``[P, E]``: ``outcome``, ``t_end``, ``steps``, ``clear_p``, ``clear_e``, ``risk``, and the shield's
+    """``[P, E]``: ``outcome``, ``t_end``, ``steps``, ``clear_p``, ``clear_e``, ``risk``, ``gap_end`` (the players'
+    distance when the game ended: the RHC payoff J at the last sample, issue 21's exploitability), and the shield's
     (:mod:`~learngame.evaluation.shield_report`): ``clear_p_nominal`` / ``clear_p_nominal_end`` (the pursuer's
     clearance to his nominal obstacle, smallest / at the end) and ``shield_<decisions|interventions|empty|unsafe>_<p|e>``."""
     latency_batched: dict[str, dict[str, Latency]]
@@ -545,7 +546,7 @@ def play_suite(
     P, E = len(pairings), scen.E
     fields = {"outcome": torch.long, "t_end": scen.params["t_max"].dtype, "steps": torch.long,
               "clear_p": scen.params["t_max"].dtype, "clear_e": scen.params["t_max"].dtype,
-              "risk": scen.params["t_max"].dtype}
+              "risk": scen.params["t_max"].dtype, "gap_end": scen.params["t_max"].dtype}
     data = {k: torch.zeros(P, E, dtype=dt) for k, dt in fields.items()}
     lat_b: dict[str, dict[str, Latency]] = {"pursuer": {}, "evader": {}}
     add_b: dict[str, dict[str, Latency]] = {"pursuer": {}, "evader": {}}
@@ -554,6 +555,7 @@ def play_suite(
             fin = g.final[j * E:(j + 1) * E]
             data["outcome"][pi], data["t_end"][pi], data["steps"][pi] = fin["outcome"], fin["t"], fin["step"]
             data["clear_p"][pi], data["clear_e"][pi] = fin["clear_p"], fin["clear_e"]
+            data["gap_end"][pi] = torch.linalg.vector_norm(fin["x_p"] - fin["x_e"], dim=-1).to(data["gap_end"].dtype)
             data["risk"][pi] = g.risk[j * E:(j + 1) * E]
             for k, v in g.extra.items():  # the shield's per-episode values
                 if k not in data:
