@@ -11,5 +11,6 @@ arrays, trajectories and result objects it is handed and never plays a game or t
 - :mod:`~learngame.plotting.paper`: a paper case's snapshot figure;
 - :mod:`~learngame.plotting.evaluation`: the evaluation report's figures (rates, cross-play, trade-off,
   latency, shield, gallery);
-- :mod:`~learngame.plotting.training`: learning curves of the training jobs.
+- :mod:`~learngame.plotting.training`: learning curves of the training jobs;
+- :mod:`~learngame.plotting.exploit`: the exploitability bars (target x responder kind).
 """
