@@ -45,16 +45,14 @@ def _warm_numba_cache(installed: Path) -> None:
     import learngame.experts.numba_backend.games  # noqa: F401 - compiles (or loads) the source tree's cache
     import learngame.policies.fast  # noqa: F401
 
+    for py in sorted((ROOT / "learngame").rglob("*.py")):
+        dst = installed / py.relative_to(ROOT / "learngame")
+        if dst.is_file() and dst.read_bytes() == py.read_bytes():  # every source: the stale-cache guard compares
+            st = py.stat()  # a cache with the mtimes of the sources it inlines (experts/spec.py), not only its own
+            os.utime(dst, ns=(st.st_atime_ns, st.st_mtime_ns))
     for cache in sorted((ROOT / "learngame").rglob("__pycache__")):
-        if not any(cache.glob("*.nbi")):
-            continue
-        src = cache.parent
-        dst = installed / src.relative_to(ROOT / "learngame")
-        for py in src.glob("*.py"):
-            if (dst / py.name).is_file() and (dst / py.name).read_bytes() == py.read_bytes():
-                st = py.stat()
-                os.utime(dst / py.name, ns=(st.st_atime_ns, st.st_mtime_ns))
-        if dst.is_dir():
+        dst = installed / cache.parent.relative_to(ROOT / "learngame")
+        if dst.is_dir() and any(cache.glob("*.nbi")):
             (dst / "__pycache__").mkdir(exist_ok=True)
             for f in list(cache.glob("*.nbi")) + list(cache.glob("*.nbc")):
                 shutil.copy2(f, dst / "__pycache__" / f.name)
