@@ -1,5 +1,10 @@
 """Write an evaluation's run directory: ``results.json``, ``results.csv``, the paired analyses as CSV,
-``episodes.csv`` / ``episodes.pt``, figures and ``report.md`` (optionally also a doc page)."""
+``episodes.csv`` / ``episodes.pt``, figures and ``report.md`` (optionally also a doc page).
+
+Size (~570 lines): every table of ``report.md`` is written here from the analysed result, in the page's order,
+so that the page reads like its generator; the cells' number formats are :mod:`~learngame.evaluation.cells`,
+the figures :mod:`learngame.plotting.evaluation`.
+"""
 
 from __future__ import annotations
 

@@ -7,6 +7,11 @@ two strategies is measured on the same games. The pairings run in a few batched 
 strategy is called once per step with every running game of every pairing of its group, which is what makes
 the planning experts affordable. The groups are fixed by the suite, so the numbers do not depend on how many
 worker processes play them (tests/test_evaluation.py checks it).
+
+Size (~580 lines): the suite's construction (entries, scenario table, pairings, groups) and its play are one
+design (the groups decide both what is built and how it is played), so they stay together; the statistics
+are :mod:`~learngame.evaluation.stats` / :mod:`~learngame.evaluation.metrics`, the writing
+:mod:`~learngame.evaluation.report`.
 """
 
 from __future__ import annotations

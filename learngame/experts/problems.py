@@ -30,6 +30,10 @@ derivatives against autograd.
 Smoothing. Newton needs second derivatives, so inside the solver the payoff norms are
 ``sqrt(|d|^2 + delta^2)`` (``smooth``) and the pure-pursuit model's direction ``d / sqrt(|d|^2 + delta_pp^2)``
 (``pp_smooth``); :meth:`HorizonProblem.objective` is always the exact, unsmoothed game objective.
+
+Size (~530 lines): each objective and constraint sits next to its closed-form gradient and Hessian (the
+pairs tests/test_experts.py checks against autograd); splitting values from derivatives would separate what
+must change together.
 """
 
 from __future__ import annotations

@@ -14,6 +14,9 @@ that already holds a run or a dataset is refused unless ``--resume`` (the same r
 continue one) or ``--overwrite`` (its files are removed first) is given; a folder holding anything else is
 never deleted. A run that fails or is interrupted says so in its ``meta.json`` (``status``), or, when it had
 written nothing but its ``config.yaml`` / ``meta.json``, is removed again (:func:`fail_active`).
+
+Size (~510 lines): the run directory, the one output-folder rule and the interruption bookkeeping are the
+contract every command follows; they are kept in one module so that the rule is read in one place.
 """
 
 from __future__ import annotations

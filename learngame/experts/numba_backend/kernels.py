@@ -17,6 +17,12 @@ against autograd of :mod:`learngame.game`): the payoff norms, the RCS risk ``gam
 pure-pursuit model of ``learngame.game.dynamics``. Kernels receive NamedTuples: the problem data
 (:class:`Data`), the solver's settings (:class:`SolverParams`), the outputs (:class:`MultiOut`) and per-row
 scratch buffers (:class:`Scratch`), not positional vectors.
+
+Size (~1100 lines, over the project's ~500): it is ONE compiled call tree (data, value and derivatives per
+kind, both globalisations, the outer loop, multi-start) kept in one file because numba keys a cached kernel on
+its own file only; a caller compiled against a callee in another file would silently load a stale binary after
+that callee changed. One file plus the explicit guard (:func:`drop_stale_cache`, watching ``spec.py``) keeps
+the cache honest.
 """
 
 from __future__ import annotations

@@ -12,6 +12,10 @@ stop costing work. The deceptive evader E_d is one optimisation (the pursuer mod
 Who knows what: in ``Pursuer_Game`` both argmin and argmax use the NOMINAL obstacle (all he knows)
 and his argmin adds his risk. In ``Evader_Game`` her argmax uses the TRUE obstacle and her model of the
 pursuer's argmin the nominal one WITHOUT risk (she does not know his risk term).
+
+Size (~680 lines): Algorithm 1 for both deciding players and E_d, the start generators (fans, zig-zags,
+scattered risk starts) both sweeps share, the tie rule and the numba dispatch; split further, the sweep's
+two halves would be read in different files.
 """
 
 from __future__ import annotations

@@ -44,6 +44,10 @@ The constraint is tightened internally (``SolverOptions.margin``, 1e-7 on ``r^2`
 solution satisfies the original constraint exactly even when the iteration cap stops the multiplier
 updates a little early; the reported violation is against the original constraint. In float32 the default
 tolerances are ``feas_tol = 1e-6`` and ``margin = 1e-5`` on ``r^2``: reported violations stay below ~1e-5.
+
+Size (~670 lines): one algorithm with its two globalisations, the multi-start driver and the dispatch of CPU
+batches to :mod:`learngame.experts.numba_backend`; the iteration functions are kept together so that each
+compiles to one ``torch.compile`` graph and the two backends can be read side by side.
 """
 
 from __future__ import annotations
