@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import pytest
@@ -20,23 +21,8 @@ from learngame.policies.features import evader_features, feature_dim, pursuer_fe
 from learngame.simulate import simulate
 from learngame.strategies.base import Flee, PurePursuit
 
-CONFIG = Path(__file__).resolve().parents[1] / "configs" / "generate.yaml"
-CHEAP = [
-    "game.pursuer.strategy=pure_pursuit", "game.pursuer.settings={}",
-    "game.evader.strategy=flee", "game.evader.settings={}",
-    "game.scenario.t_max=2.5", "episodes=7", "batch_size=3", "progress=false",
-]
-
-
-def _cfg(out: Path, *extra: str):
-    return load_generate_config(CONFIG, CHEAP + [f"out={out}", *extra])
-
-
-def _assert_same(a, b):
-    assert a.batch_size == b.batch_size
-    assert set(a.keys(True, True)) == set(b.keys(True, True))
-    for k in a.keys(True, True):
-        assert torch.equal(a[k], b[k]), k
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from tests.fixtures.cheap_generate import CHEAP, CONFIG, assert_same, cheap_config  # noqa: E402
 
 
 def test_default_config_loads_and_names_experts():
@@ -52,7 +38,7 @@ def test_default_config_loads_and_names_experts():
 
 
 def test_records_come_from_information_sets_and_match_simulate(tmp_path):
-    cfg = _cfg(tmp_path / "ds")
+    cfg = cheap_config(tmp_path / "ds")
     root = generate(cfg)
     data = load_dataset(root, require_complete=True)
     eps = load_episodes(root, require_complete=True)
@@ -86,7 +72,7 @@ def test_records_come_from_information_sets_and_match_simulate(tmp_path):
     for i, (e0, e1) in enumerate(((0, 3), (3, 6), (6, 7))):
         g = torch.Generator().manual_seed(gen_mod.chunk_seed(cfg.resolved_seed, i))
         params = sample_params(cfg.game.distribution, cfg.game.scenario, e1 - e0, g)
-        _assert_same(params, eps["params"][e0:e1])
+        assert_same(params, eps["params"][e0:e1])
         final = simulate(params, PurePursuit(), Flee())[:, -1]
         assert torch.equal(final["outcome"], eps["outcome"][e0:e1])
         assert torch.equal(final["step"], eps["steps"][e0:e1])
@@ -98,9 +84,9 @@ def test_records_come_from_information_sets_and_match_simulate(tmp_path):
 
 
 def test_resume_after_interruption_gives_the_uninterrupted_dataset(tmp_path, monkeypatch):
-    full = load_dataset(generate(_cfg(tmp_path / "full")))
+    full = load_dataset(generate(cheap_config(tmp_path / "full")))
     # 1) stop cleanly after one chunk, 2) crash in the middle of the next one, 3) resume
-    part = _cfg(tmp_path / "part")
+    part = cheap_config(tmp_path / "part")
     generate(part, max_chunks=1)
     assert gen_mod.completed_chunks(part.out) == [0]
     with pytest.raises(ValueError, match="incomplete"):
@@ -124,13 +110,13 @@ def test_resume_after_interruption_gives_the_uninterrupted_dataset(tmp_path, mon
     with pytest.raises(ValueError, match="already holds a dataset; pass --resume"):
         generate(part)
     with pytest.raises(ConfigError, match="episodes: differs from the dataset on disk"):
-        generate(_cfg(tmp_path / "part", "episodes=9"), resume=True)
+        generate(cheap_config(tmp_path / "part", "episodes=9"), resume=True)
     generate(part, resume=True)
     assert gen_mod.completed_chunks(part.out) == [0, 1, 2]
     assert not any(p.name.startswith(gen_mod.TMP_PREFIX) for p in (Path(part.out) / "chunks").iterdir())
-    _assert_same(load_dataset(part.out, require_complete=True), full)
+    assert_same(load_dataset(part.out, require_complete=True), full)
     # a different seed gives a different dataset (the comparison above can fail)
-    other = load_dataset(generate(_cfg(tmp_path / "seed1", "seed=1")))
+    other = load_dataset(generate(cheap_config(tmp_path / "seed1", "seed=1")))
     assert other.batch_size != full.batch_size or not torch.equal(other["params", "x_e0"], full["params", "x_e0"])
 
 
@@ -181,7 +167,7 @@ class _PlanningPursuer(PurePursuit):
 
 
 def test_rollout_chunk_stores_expert_extras(tmp_path):
-    cfg = _cfg(tmp_path / "unused")
+    cfg = cheap_config(tmp_path / "unused")
     params = sample_params(cfg.game.distribution, cfg.game.scenario, 3, torch.Generator().manual_seed(5))
     steps, episodes = gen_mod.rollout_chunk(params, _PlanningPursuer(), Flee(), record_extras=True)
     assert steps["pursuer", "lookahead"].shape == (steps.batch_size[0], 3, 2)
@@ -196,12 +182,12 @@ def test_rollout_chunk_stores_expert_extras(tmp_path):
 
 
 def test_shards_fill_one_dataset_equal_to_a_single_process_run(tmp_path):
-    full = load_dataset(generate(_cfg(tmp_path / "full")))
-    shared = _cfg(tmp_path / "shared")
+    full = load_dataset(generate(cheap_config(tmp_path / "full")))
+    shared = cheap_config(tmp_path / "shared")
     generate(shared, shard=(1, 2))  # writes the manifest and chunk 1
     assert gen_mod.completed_chunks(shared.out) == [1]
     generate(shared, resume=True, shard=(0, 2))
     assert gen_mod.completed_chunks(shared.out) == [0, 1, 2]
-    _assert_same(load_dataset(shared.out, require_complete=True), full)
+    assert_same(load_dataset(shared.out, require_complete=True), full)
     with pytest.raises(ValueError, match="shard"):
         generate(shared, resume=True, shard=(2, 2))

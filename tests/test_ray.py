@@ -25,17 +25,14 @@ import learngame.jobs.generate as gen_mod
 from learngame.cli import main as cli_main
 from learngame.data.records import load_dataset, load_episodes
 from learngame.infra.scale import Backend, ChunkFailedError, run_chunks
-from learngame.jobs.generate import generate, load_generate_config
+from learngame.jobs.generate import generate
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from tests.fixtures.cheap_generate import CHEAP, CONFIG, assert_same, cheap_config  # noqa: E402
 
 pytestmark = pytest.mark.xdist_group("ray")  # one worker runs them all: one local Ray cluster, not one per worker
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIG = ROOT / "configs" / "generate.yaml"
-CHEAP = [
-    "game.pursuer.strategy=pure_pursuit", "game.pursuer.settings={}",
-    "game.evader.strategy=flee", "game.evader.settings={}",
-    "game.scenario.t_max=2.5", "episodes=7", "batch_size=3", "progress=false",
-]
 
 
 @pytest.fixture(scope="module")
@@ -49,17 +46,6 @@ def ray_backend():
         ray.shutdown()
 
 
-def _cfg(out: Path, *extra: str):
-    return load_generate_config(CONFIG, CHEAP + [f"out={out}", *extra])
-
-
-def _assert_same(a, b):
-    assert a.batch_size == b.batch_size
-    assert set(a.keys(True, True)) == set(b.keys(True, True))
-    for k in a.keys(True, True):
-        assert torch.equal(a[k], b[k]), k
-
-
 def _files(root: Path) -> dict[int, dict]:
     """Each chunk's file list with sizes and SHA-256 (its meta.json): equal dicts = the same bytes."""
     return {i: json.loads((gen_mod.chunk_dir(root, i) / "meta.json").read_text())["files"]
@@ -67,22 +53,22 @@ def _files(root: Path) -> dict[int, dict]:
 
 
 def _assert_same_dataset(a: Path, b: Path) -> None:
-    _assert_same(load_dataset(a, require_complete=True), load_dataset(b, require_complete=True))
-    _assert_same(load_episodes(a, require_complete=True), load_episodes(b, require_complete=True))
+    assert_same(load_dataset(a, require_complete=True), load_dataset(b, require_complete=True))
+    assert_same(load_episodes(a, require_complete=True), load_episodes(b, require_complete=True))
     assert _files(a) == _files(b)  # bit for bit, every file of every chunk
 
 
 @pytest.fixture(scope="module")
 def local_dataset(tmp_path_factory):
-    return generate(_cfg(tmp_path_factory.mktemp("local") / "ds"))
+    return generate(cheap_config(tmp_path_factory.mktemp("local") / "ds"))
 
 
 def test_ray_backend_writes_the_local_dataset_bit_for_bit(ray_backend, local_dataset, tmp_path):
-    out = generate(_cfg(tmp_path / "ray"), backend=ray_backend)
+    out = generate(cheap_config(tmp_path / "ray"), backend=ray_backend)
     _assert_same_dataset(out, local_dataset)
     assert json.loads((out / "summary.json").read_text())["complete"]
     # the comparison can fail: another seed gives another dataset
-    other = generate(_cfg(tmp_path / "seed1", "seed=1"), backend=ray_backend)
+    other = generate(cheap_config(tmp_path / "seed1", "seed=1"), backend=ray_backend)
     assert _files(other) != _files(local_dataset)
 
 
@@ -91,7 +77,7 @@ def test_killed_worker_is_retried_and_the_dataset_is_complete_and_identical(ray_
     out = tmp_path / "ray"
     fault = {"label": f"chunk 1 of {out}", "dir": str(tmp_path), "times": 1}
     monkeypatch.setenv("LEARNGAME_RAY_FAULT", json.dumps(fault))
-    generate(_cfg(out), backend=ray_backend)
+    generate(cheap_config(out), backend=ray_backend)
     assert (tmp_path / f"attempts_chunk_1_of_{str(out).replace('/', '_')}").read_text() == "xx"  # died, then ran
     _assert_same_dataset(out, local_dataset)
     assert not any(p.name.startswith(gen_mod.TMP_PREFIX) for p in (out / "chunks").iterdir())
@@ -103,11 +89,11 @@ def test_a_chunk_whose_worker_always_dies_is_named_then_resume_completes_without
     fault = {"label": f"chunk 2 of {out}", "dir": str(tmp_path), "times": 99}
     monkeypatch.setenv("LEARNGAME_RAY_FAULT", json.dumps(fault))
     with pytest.raises(ChunkFailedError, match=r"chunk 2 of .*died on all 2 attempts.*--resume"):
-        generate(_cfg(out), backend=Backend("ray", max_retries=1))
+        generate(cheap_config(out), backend=Backend("ray", max_retries=1))
     assert gen_mod.completed_chunks(out) == [0, 1]  # the others were finished and kept
     before = {i: (gen_mod.chunk_dir(out, i) / "meta.json").stat().st_mtime_ns for i in (0, 1)}
     monkeypatch.delenv("LEARNGAME_RAY_FAULT")
-    generate(_cfg(out), resume=True, backend=ray_backend)
+    generate(cheap_config(out), resume=True, backend=ray_backend)
     after = {i: (gen_mod.chunk_dir(out, i) / "meta.json").stat().st_mtime_ns for i in (0, 1)}
     assert after == before  # complete chunks were not recomputed
     _assert_same_dataset(out, local_dataset)
@@ -117,7 +103,7 @@ def test_driver_killed_mid_run_then_resume_gives_the_same_dataset(ray_backend, t
     import ray
 
     extra = ["episodes=12", "batch_size=2"]  # 6 chunks
-    local = generate(_cfg(tmp_path / "local", *extra))
+    local = generate(cheap_config(tmp_path / "local", *extra))
     out = tmp_path / "ray"
     # chunk 4's worker hangs (then dies): the driver waits on it while the other chunks complete; kill it then
     fault = {"label": f"chunk 4 of {out}", "dir": str(tmp_path), "times": 1, "hang": 20}
@@ -138,7 +124,7 @@ def test_driver_killed_mid_run_then_resume_gives_the_same_dataset(ray_backend, t
             proc.kill()
         proc.communicate()
     before = {i: (gen_mod.chunk_dir(out, i) / "meta.json").stat().st_mtime_ns for i in (0, 1, 2, 3, 5)}
-    generate(_cfg(out, *extra), resume=True, backend=ray_backend)
+    generate(cheap_config(out, *extra), resume=True, backend=ray_backend)
     assert {i: (gen_mod.chunk_dir(out, i) / "meta.json").stat().st_mtime_ns for i in before} == before
     _assert_same_dataset(out, local)
 
@@ -169,7 +155,7 @@ def test_distill_relabelling_on_ray_equals_local(ray_backend):
         gen = torch.Generator().manual_seed(5)
         runs[name] = collect(cfg, 10, gen, learner, 0.5, backend)  # 3 batches, half the steps the learner's
         runs[name + "_next"] = torch.rand(3, generator=gen)  # the driver's stream moves on the same way
-    _assert_same(runs["local"][0], runs["ray"][0])
+    assert_same(runs["local"][0], runs["ray"][0])
     assert runs["local"][1] == runs["ray"][1]
     assert torch.equal(runs["local_next"], runs["ray_next"])
     assert int(runs["ray"][0]["row"].max()) == 9  # every episode, rows numbered across batches
@@ -191,7 +177,7 @@ def test_evaluate_on_ray_equals_local(ray_backend, monkeypatch):
     a = evaluate(suite, **kw)
     b = evaluate(suite, **kw, backend=ray_backend)
     assert n_groups == [2, 2]
-    _assert_same(a.episodes, b.episodes)
+    assert_same(a.episodes, b.episodes)
     assert [m["capture_rate"] for m in a.metrics] == [m["capture_rate"] for m in b.metrics]
 
 
