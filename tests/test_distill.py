@@ -492,3 +492,29 @@ def cfg_dim(cfg) -> int:
     from learngame.policies.features import policy_input_dim
 
     return policy_input_dim(cfg.player, cfg.policy.features, cfg.policy.memory)
+
+
+def test_train_eval_subset_changes_no_weight_and_measures_a_subset():
+    """The per-epoch training-split metrics on a strided subset: same weights and stopping epoch as the
+    whole split (the monitor is the validation split), different train_eval numbers, the subset's size logged."""
+    from tensordict import TensorDict
+
+    from learngame.training.fit import OptimSettings, fit
+    from learngame.training.losses import BCLoss
+
+    g = torch.Generator().manual_seed(5)
+    obs = torch.randn(600, 4, generator=g)
+    target = torch.nn.functional.normalize(obs[:, :2] + 0.3 * torch.randn(600, 2, generator=g), dim=-1)
+    data = TensorDict({"obs": obs, "target": target}, [600])
+    out = []
+    for samples in (0, 100):
+        torch.manual_seed(0)
+        net = torch.nn.Sequential(torch.nn.Linear(4, 16), torch.nn.Tanh(), torch.nn.Linear(16, 2))
+        rows = fit(BCLoss(net), data[:500], data[500:], epochs=6, batch_size=64, optim=OptimSettings(lr=1e-2),
+                   patience=2, min_delta=0.0, generator=torch.Generator().manual_seed(1), train_eval_samples=samples)
+        out.append((rows, torch.cat([p.detach().flatten() for p in net.parameters()])))
+    (full, w_full), (sub, w_sub) = out
+    assert torch.equal(w_full, w_sub)
+    assert [r["val_loss"] for r in full] == [r["val_loss"] for r in sub]
+    assert full[-1]["n_train_eval"] == 500 and sub[-1]["n_train_eval"] == 100
+    assert full[-1]["train_eval_loss"] != sub[-1]["train_eval_loss"]

@@ -156,6 +156,9 @@ class DistillConfig(RunSettings):
     """Early stopping: stop a round after this many epochs without validation improvement (best kept)."""
     min_delta: float = 1e-5
     """Early stopping: improvement smaller than this does not count."""
+    train_eval_samples: int = 65536
+    """The per-epoch ``train_eval_*`` metrics are measured on an evenly strided subset of at most this many
+    training samples (0: all of them). It changes no weight: early stopping watches the validation split."""
     dagger: DaggerConfig = field(default_factory=DaggerConfig)
     """DAgger rounds."""
     eval: EvalConfig = field(default_factory=EvalConfig)
@@ -177,6 +180,7 @@ class DistillConfig(RunSettings):
         at_least(self.batch_size, 1, "batch_size")
         at_least(self.epochs, 1, "epochs")
         at_least(self.patience, 1, "patience")
+        at_least(self.train_eval_samples, 0, "train_eval_samples")
         at_least(self.lr_step_epochs, 1, "lr_step_epochs")
         if not 0.0 < self.val_fraction < 1.0:
             raise ConfigError(f"val_fraction: must lie in (0, 1), got {self.val_fraction}")
@@ -323,7 +327,7 @@ def distill(
         rows = fit(
             BCLoss(net, cfg.loss), train, val, epochs=cfg.epochs if r == 0 else cfg.dagger.epochs,
             batch_size=cfg.batch_size, optim=optim_settings(cfg), patience=cfg.patience, min_delta=cfg.min_delta,
-            generator=generator, round_idx=r, resume=fit_resume,
+            generator=generator, round_idx=r, resume=fit_resume, train_eval_samples=cfg.train_eval_samples,
             on_epoch=lambda s, r=r: save_progress(r, "fit", s),
         )
         fit_resume = None

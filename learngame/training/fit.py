@@ -154,12 +154,17 @@ def fit(
     round_idx: int = 0,
     on_epoch: Callable[[dict[str, Any]], None] | None = None,
     resume: dict[str, Any] | None = None,
+    train_eval_samples: int = 0,
 ) -> list[dict[str, Any]]:
     """Train ``loss_module.net`` in place; early-stop on the validation loss and keep the best weights.
 
     Returns one metrics row per epoch; epoch 0 is measured before any update. After every epoch
     ``on_epoch(state)`` receives the loop's complete state (plain tensors and numbers); ``resume=state``
     continues from it (same weights, optimiser moments, schedule, counters and generator state).
+    ``train_eval_samples > 0`` measures the ``train_eval_*`` columns on an evenly strided subset of at most that
+    many training samples (the whole split costs a third of a large fit, and the subset draws nothing from
+    ``generator``): the weights are the same, because early stopping monitors the validation split. Without a
+    validation split the monitor is the whole training split.
     """
     net = loss_module.net
     opt = make_optimizer(net.parameters(), optim)
@@ -167,15 +172,20 @@ def fit(
     monitor = val if val.batch_size[0] > 0 else train
     stopper = EarlyStopping(net, patience, min_delta)
     rows: list[dict[str, Any]] = []
+    n_tr = train.batch_size[0]
+    train_eval = train
+    if train_eval_samples > 0 and monitor is val and n_tr > train_eval_samples:
+        train_eval = train[torch.arange(0, n_tr, -(-n_tr // train_eval_samples), device=train.device)]
 
     def record(epoch: int, train_loss: float) -> dict[str, Any]:
-        tr = evaluate_split(loss_module, train)
+        tr = evaluate_split(loss_module, train_eval)
         va = evaluate_split(loss_module, val)
         row = {
             "round": round_idx, "epoch": epoch, "lr": opt.param_groups[0]["lr"],
             "train_loss": train_loss if epoch > 0 else tr["loss"], "train_eval_loss": tr["loss"],
             "train_heading_err_deg": tr["heading_err_deg"], "val_loss": va["loss"],
-            "val_heading_err_deg": va["heading_err_deg"], "n_train": train.batch_size[0], "n_val": val.batch_size[0],
+            "val_heading_err_deg": va["heading_err_deg"], "n_train": n_tr, "n_val": val.batch_size[0],
+            "n_train_eval": train_eval.batch_size[0],
         }
         rows.append(row)
         return row
