@@ -45,6 +45,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from learngame.experts.linear_model import ltv_derivs, ltv_model
 from learngame.game.dynamics import heading_to_velocity, pure_pursuit_rollout, rollout_positions
 from learngame.game.sensitivity import constraint_sensitivity, relevance_derivatives, rhc_risk
 
@@ -245,6 +246,8 @@ def derivs(spec: ProblemSpec, T: dict[str, Tensor], theta: Tensor, GX: Tensor, H
     if spec.kind == "deceptive":
         if spec.builtin_model:
             f, gf, hf = _pure_pursuit_derivs(T, theta)
+        elif spec.model is ltv_model:
+            f, gf, hf = ltv_derivs(T, theta, positions(T, theta), _norm_derivs)
         else:
             f, gf, hf = _autograd_derivs(spec, T, theta)
         grad, hess = chain_to_headings(theta, step, GX, HX)
