@@ -123,6 +123,36 @@ def test_resume_of_a_finished_pipeline_runs_nothing(reference, tmp_path, monkeyp
     assert {p.name: p.stat().st_mtime_ns for p in (out / "stages").iterdir()} == marks
 
 
+def test_doc_writes_the_model_card_from_the_run(reference, tmp_path, monkeypatch, capsys):
+    """``--doc`` on a finished run (``--resume``: nothing runs) rewrites only the card's marked blocks, with the
+    numbers of the published files' headers and of pipeline.json; a page without the markers is refused first."""
+    import shutil
+
+    out = tmp_path / "card"
+    shutil.copytree(reference, out)
+    _forbid_jobs(monkeypatch)
+    page = tmp_path / "README.md"
+    page.write_text("# Checkpoints\nhand-written\n" + "".join(
+        f"<!-- BEGIN pipeline: {t} -->\nold\n<!-- END pipeline: {t} -->\nkept {t}\n"
+        for t in ("distillation", "finetune", "stages")))
+    assert _pipeline(out, "--resume", "--doc", str(page)) == 0
+    text = page.read_text()
+    assert "hand-written" in text and "kept stages" in text and "\nold\n" not in text
+    h = read_header(out / "checkpoints" / "pursuer_risk_dagger.pt")
+    m, d = h["metrics"], h["dataset"]
+    assert (f"| `pursuer_risk_dagger.pt` | pursuer (`{d['expert']['strategy']}` / `{d['opponent']['strategy']}`) | "
+            "refit from scratch" in text
+            and f"{m['outcome_agreement']:.3f} [{m['outcome_agreement_lo']:.3f}, {m['outcome_agreement_hi']:.3f}]" in text)
+    ft = read_header(out / "checkpoints" / "pursuer_risk_finetuned.pt")["dataset"]
+    assert f"| {ft['iterations_run']} ({ft['best_iteration']}) |" in text
+    rec = json.loads((out / "pipeline.json").read_text())
+    assert f"| {rec['stages']['data']['cpu_s']:.0f} |" in text
+    bare = tmp_path / "bare.md"
+    bare.write_text("no markers\n")
+    assert _pipeline(out, "--resume", "--doc", str(bare)) == 2
+    assert "no generated block" in capsys.readouterr().err and bare.read_text() == "no markers\n"
+
+
 def test_resume_refuses_changed_outputs_and_another_config(reference, tmp_path, capsys):
     import shutil
 

@@ -1,0 +1,135 @@
+"""The model card of a pipeline run: what each published checkpoint is and how it was made, as markdown blocks.
+
+Built from the run alone (``pipeline.json`` and the published files' JSON headers, never from a hand-kept
+table), so ``learngame pipeline ... --doc checkpoints/README.md`` rewrites the card's blocks of that page
+(:mod:`learngame.infra.docblocks`, tool ``pipeline``) with the numbers of the files it made:
+
+- ``distillation``: every distilled file's closed-loop validation against its expert (the distill job's own
+  end-of-run metrics, :mod:`learngame.evaluation.imitation`; one run, on the job's held-out scenarios);
+- ``finetune``: every fine-tuned file's start, opponent, best iteration and held-out outcome rates (the
+  fine-tuning job's selection games: its ``eval.seed``, not the acceptance suite);
+- ``stages``: every stage's wall and CPU seconds and load.
+
+These describe how the files were made; comparisons between players are the evaluation stage's claims.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from learngame.policies.checkpoint import read_header
+
+TAGS = ("distillation", "finetune", "stages")
+
+
+def _pct(x: Any) -> str:
+    return "n/a" if x is None else f"{100 * float(x):.1f}"
+
+
+def _deg(x: Any) -> str:
+    return "n/a" if x is None else f"{float(x):.1f}"
+
+
+def _num(x: Any) -> str:
+    return "n/a" if x is None or x != x else f"{float(x):.3f}"
+
+
+def _counts(m: dict[str, Any], who: str) -> str:
+    return " / ".join(str(m.get(f"{who}_{o}", "?")) for o in ("capture", "pursuer_collision", "evader_collision", "timeout"))
+
+
+def _minutes(s: float) -> str:
+    m, sec = divmod(int(round(s)), 60)
+    return f"{m} min {sec:02d} s"
+
+
+def _method(h: dict[str, Any], stage_from: str) -> str:
+    d = h.get("dataset", {})
+    src = str(d.get("source", ""))
+    rounds = int(d.get("rounds_done", 0))
+    eps = d.get("bc_episodes")
+    if stage_from.endswith(".bc"):
+        return f"BC, {eps} episodes"
+    if src.endswith("dataset.pt"):
+        return f"refit from scratch on the BC + DAgger aggregate ({eps} episodes)"
+    return f"BC + {rounds} DAgger round(s) of {d.get('dagger_episodes_per_round')} episodes" if rounds else f"BC, {eps} episodes"
+
+
+def distillation_block(record: dict[str, Any], root: Path) -> str:
+    rows = ["| file | player (expert / opponent) | method, data | samples (train / val) | agreement [95% CI] | "
+            "capture dt (pairs) | heading err mean / median / p90 (deg) | smooth states (deg) | expert chatter | "
+            "outcomes expert -> learned (C / PC / EC / T) |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, c in record["checkpoints"].items():
+        h = read_header(root / "checkpoints" / name)
+        d, m = h.get("dataset", {}), h.get("metrics", {})
+        if "expert" not in d:
+            continue
+        who = f"{h['player']} (`{d['expert']['strategy']}` / `{d['opponent']['strategy']}`)"
+        rows.append(
+            f"| `{name}` | {who} | {_method(h, c['from'])} | {m.get('n_train')} / {m.get('n_val')} | "
+            f"{m.get('outcome_agreement', 0):.3f} [{m.get('outcome_agreement_lo', 0):.3f}, {m.get('outcome_agreement_hi', 0):.3f}] | "
+            f"{_num(m.get('capture_time_rel_diff_median'))} ({m.get('capture_pairs')}) | "
+            f"{_deg(m.get('heading_error_deg_mean'))} / {_deg(m.get('heading_error_deg_median'))} / "
+            f"{_deg(m.get('heading_error_deg_p90'))} | {_deg(m.get('heading_error_deg_mean_smooth'))} | "
+            f"{_pct(m.get('expert_chatter_frac'))}% | {_counts(m, 'expert')} -> {_counts(m, 'learned')} |")
+    first = next((read_header(root / "checkpoints" / n) for n in record["checkpoints"]), None)
+    eps = (first or {}).get("dataset", {}).get("eval_episodes")
+    seed = (first or {}).get("dataset", {}).get("eval_seed")
+    rows.append("")
+    rows.append(f"Held-out closed loop: {eps} scenarios of the training distribution (`eval.seed = {seed}`), each played "
+                "once by the expert and once by the learned player against the same opponent expert; one run each, "
+                "point values (the agreement with its Wilson interval). C / PC / EC / T: capture / pursuer collision / "
+                "evader collision / timeout.")
+    return "\n".join(rows)
+
+
+def finetune_block(record: dict[str, Any], root: Path) -> str:
+    rows = ["| file | start | opponent (frozen) | config | iterations (best) | held-out capture / P coll. / E coll. / "
+            "timeout (%) | wall, CPU |",
+            "|---|---|---|---|---|---|---|"]
+    seeds = set()
+    for name, c in record["checkpoints"].items():
+        h = read_header(root / "checkpoints" / name)
+        d, m = h.get("dataset", {}), h.get("metrics", {})
+        if "best_iteration" not in d:
+            continue
+        stage = c["from"].split(".")[0]
+        st = record["stages"].get(stage, {})
+        start = Path(str(d.get("started_from", {}).get("path", "?"))).parent.parent.name
+        opp = Path(str(d.get("opponent", {}).get("strategy", "?")).split(":", 1)[-1]).parent.parent.name
+        seeds.add((d.get("eval_seed"), d.get("eval_episodes")))
+        rates = " / ".join(_pct(m.get(f"true_{o}_rate")) for o in ("capture", "pursuer_collision", "evader_collision", "timeout"))
+        rows.append(f"| `{name}` | stage `{start}` | stage `{opp}` | `{st.get('config', '?')}` | "
+                    f"{d.get('iterations_run')} ({d.get('best_iteration')}) | {rates} | "
+                    f"{_minutes(st.get('wall_s', 0))}, {st.get('cpu_s', 0):.0f} s CPU |")
+    rows.append("")
+    rows.append("Held-out: the fine-tuning job's own selection games (" + ", ".join(
+        f"`eval.seed = {s}`, {n} games" for s, n in sorted(seeds, key=str)) + ", the TRUE obstacle) at the best iteration, "
+        "which these games chose: a description of the run, not a comparison (the acceptance suite's claims are that).")
+    return "\n".join(rows)
+
+
+def stages_block(record: dict[str, Any]) -> str:
+    rows = ["| stage | job | wall | CPU (s) | load before -> after |", "|---|---|---:|---:|---|"]
+    for name, m in record["stages"].items():
+        a = m["attempts"]
+        rows.append(f"| {name} | {m['job']} | {_minutes(m['wall_s'])} | {m['cpu_s']:.0f} | "
+                    f"{a[0]['load_before'][0]:.2f} -> {a[-1]['load_after'][0]:.2f} |")
+    t = record["total"]
+    rows.append(f"| all ({t['stages_done']} of {t['stages']} stages, summed) | | {_minutes(t['wall_s'])} | "
+                f"{t['cpu_s']:.0f} | |")
+    return "\n".join(rows)
+
+
+def model_card(root: str | Path) -> dict[str, str]:
+    """``{tag: markdown}`` for the run folder ``root`` (its ``pipeline.json`` and ``checkpoints/``)."""
+    root = Path(root)
+    record = json.loads((root / "pipeline.json").read_text())
+    return {"distillation": distillation_block(record, root), "finetune": finetune_block(record, root),
+            "stages": stages_block(record)}
+
+
+__all__ = ["TAGS", "model_card"]
