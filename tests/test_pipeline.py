@@ -125,7 +125,8 @@ def test_resume_of_a_finished_pipeline_runs_nothing(reference, tmp_path, monkeyp
 
 def test_doc_writes_the_model_card_from_the_run(reference, tmp_path, monkeypatch, capsys):
     """``--doc`` on a finished run (``--resume``: nothing runs) rewrites only the card's marked blocks, with the
-    numbers of the published files' headers and of pipeline.json; a page without the markers is refused first."""
+    numbers of the published files' headers and of pipeline.json; the evaluation report and claims table are
+    copied; a page without any of the markers is refused before anything is written."""
     import shutil
 
     out = tmp_path / "card"
@@ -147,10 +148,24 @@ def test_doc_writes_the_model_card_from_the_run(reference, tmp_path, monkeypatch
     assert f"| {ft['iterations_run']} ({ft['best_iteration']}) |" in text
     rec = json.loads((out / "pipeline.json").read_text())
     assert f"| {rec['stages']['data']['cpu_s']:.0f} |" in text
+    # the evaluation report (its figures beside the page) and the claims table are the run's too
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    report = docs / "evaluation.md"
+    report.write_text("intro\n<!-- BEGIN evaluate: report -->\nold\n<!-- END evaluate: report -->\nafter\n")
+    (out / "figures" / "evaluation").mkdir(parents=True, exist_ok=True)  # the tiny suite draws none
+    (out / "figures" / "evaluation" / "rates.png").write_bytes(b"png")
+    (docs / "figures" / "evaluation").mkdir(parents=True)
+    (docs / "figures" / "evaluation" / "stale.png").write_bytes(b"old")
+    assert _pipeline(out, "--resume", "--doc", str(report), "--claims", str(docs / "claims.md")) == 0
+    run_page = (out / "evaluation.md").read_text()
+    assert report.read_text() == "intro\n" + run_page.rstrip("\n") + "\nafter\n"
+    assert (docs / "claims.md").read_bytes() == (out / "claims.md").read_bytes()
+    assert sorted(p.name for p in (docs / "figures" / "evaluation").iterdir()) == ["rates.png"]
     bare = tmp_path / "bare.md"
     bare.write_text("no markers\n")
     assert _pipeline(out, "--resume", "--doc", str(bare)) == 2
-    assert "no generated block" in capsys.readouterr().err and bare.read_text() == "no markers\n"
+    assert "holds none of the run's blocks" in capsys.readouterr().err and bare.read_text() == "no markers\n"
 
 
 def test_resume_refuses_changed_outputs_and_another_config(reference, tmp_path, capsys):

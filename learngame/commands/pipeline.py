@@ -5,8 +5,9 @@ Runs the chain of :mod:`learngame.jobs.pipeline` (generate -> distill -> fine-tu
 published checkpoints. ``--dry-run`` loads every stage's config (a bad key fails now, in one line) and prints
 the stages with the ``learngame`` command each one amounts to, running nothing. ``--resume`` skips the stages
 that finished and continues the interrupted one; ``--stages`` runs a subset (their inputs must be done or
-selected too). ``--doc FILE`` writes the run's model card (:mod:`learngame.jobs.pipeline.card`) into FILE's marked
-blocks (a finished run with ``--resume`` runs nothing and only rewrites them).
+selected too). ``--doc FILE`` writes the run's model card and evaluation report (:mod:`learngame.jobs.pipeline.card`) into
+FILE's marked blocks and ``--claims FILE`` copies its claims table (a finished run with ``--resume`` runs nothing
+and only rewrites them).
 """
 
 from __future__ import annotations
@@ -25,8 +26,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stages", metavar="A,B", help="run only these stages (comma-separated names, config order)")
     p.add_argument("--dry-run", action="store_true", help="print the resolved stages and their commands; run nothing")
     p.add_argument("--json", action="store_true", help="print pipeline.json instead of the table")
-    p.add_argument("--doc", metavar="FILE", help="write the model card (checkpoints' validation, fine-tuning runs, stage "
-                   "times) into FILE's '<!-- BEGIN pipeline: TAG -->' blocks, e.g. checkpoints/README.md")
+    p.add_argument("--doc", metavar="FILE", action="append", default=[],
+                   help="write the run's blocks into FILE (repeatable): the model card (checkpoints' validation, "
+                   "fine-tuning runs, stage times) between its '<!-- BEGIN pipeline: TAG -->' lines, e.g. "
+                   "checkpoints/README.md, and the evaluation report between its evaluate markers, e.g. docs/evaluation.md")
+    p.add_argument("--claims", metavar="FILE", help="copy the evaluation's claims table to FILE, e.g. docs/claims.md")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="the stages' progress bars on stderr (default: on a terminal)")
 
@@ -44,21 +48,16 @@ def run(args: argparse.Namespace) -> int:
         return 0
     from learngame.infra.progress import resolve_progress
     from learngame.infra.runs import claim_from_args
+    from learngame.jobs.pipeline.card import doc_problem, publish_docs
 
-    if args.doc:
-        from learngame.infra.docblocks import marked_blocks_problem
-        from learngame.jobs.pipeline.card import TAGS
-
-        why = marked_blocks_problem(args.doc, "pipeline", TAGS)
+    for doc in args.doc:
+        why = doc_problem(out, doc)
         if why is not None:
             raise ValueError(f"--doc: {why}")
     claim_from_args(args, "pipeline", resumable=True, out=out)  # before any work: another run needs a flag
     record = run_pipeline(cfg, out=out, resume=args.resume, only=only, progress=resolve_progress(args.progress))
-    if args.doc:
-        from learngame.infra.docblocks import write_marked_blocks
-        from learngame.jobs.pipeline.card import model_card
-
-        write_marked_blocks(args.doc, "pipeline", model_card(out))
+    if args.doc or args.claims:
+        publish_docs(out, args.doc, args.claims)
     if args.json:
         print(json.dumps(record, default=str))
         return 0

@@ -11,6 +11,8 @@ table), so ``learngame pipeline ... --doc checkpoints/README.md`` rewrites the c
 - ``stages``: every stage's wall and CPU seconds and load.
 
 These describe how the files were made; comparisons between players are the evaluation stage's claims.
+:func:`publish_docs` also copies the evaluation stage's report block (with its figures) into a page holding the
+evaluate markers and the claims table to a file, so ``docs/evaluation.md`` and ``docs/claims.md`` are the run's.
 """
 
 from __future__ import annotations
@@ -132,4 +134,86 @@ def model_card(root: str | Path) -> dict[str, str]:
             "stages": stages_block(record)}
 
 
-__all__ = ["TAGS", "model_card"]
+
+
+def _report_block(root: Path) -> str | None:
+    """The evaluation stage's report block (``<out>/evaluation.md``, between the evaluate markers), if any."""
+    from learngame.evaluation.report import DOC_MARKERS
+
+    page = root / "evaluation.md"
+    if not page.is_file():
+        return None
+    text = page.read_text(encoding="utf-8")
+    begin, end = DOC_MARKERS
+    if begin not in text or end not in text:
+        return None
+    return text.split(begin, 1)[1].split(end, 1)[0].strip("\n")
+
+
+def doc_problem(root: str | Path, doc: str | Path) -> str | None:
+    """Why ``doc`` cannot take any of the run's blocks (``None``: it can): it must hold the markers of the card's
+    blocks or of the evaluation report (and those it holds must be well formed)."""
+    from learngame.evaluation.report import DOC_MARKERS
+    from learngame.infra.docblocks import doc_markers, marked_block_problem
+
+    doc = Path(doc)
+    if not doc.is_file():
+        return f"{doc} does not exist (add the marker lines of the blocks it should hold)"
+    text = doc.read_text(encoding="utf-8")
+    pairs = [doc_markers("pipeline", t) for t in TAGS] + [DOC_MARKERS]
+    held = [p for p in pairs if p[0] in text or p[1] in text]
+    if not held:
+        return (f"{doc} holds none of the run's blocks; add '<!-- BEGIN pipeline: TAG -->' / '<!-- END pipeline: TAG -->' "
+                f"(TAG: {', '.join(TAGS)}) or the evaluation report's '{DOC_MARKERS[0]}' / '{DOC_MARKERS[1]}' lines")
+    for p in held:
+        why = marked_block_problem(doc, *p)
+        if why is not None:
+            return why
+    return None
+
+
+def publish_docs(root: str | Path, docs: list[str | Path], claims: str | Path | None = None) -> list[Path]:
+    """Write the run's blocks into each page of ``docs`` (those whose markers it holds: the model card's, and the
+    evaluation report's with its figures copied to ``<page folder>/figures/<page stem>/``) and copy the claims
+    table to ``claims``. Returns the files written."""
+    import os
+    import shutil
+
+    from learngame.evaluation.report import DOC_MARKERS, FIGURE_SUFFIXES
+    from learngame.infra.docblocks import doc_markers, write_marked_block
+    from learngame.infra.fsutil import write_text_atomic
+
+    root = Path(root)
+    card = model_card(root)
+    report = _report_block(root)
+    written = []
+    for doc in map(Path, docs):
+        why = doc_problem(root, doc)
+        if why is not None:
+            raise ValueError(f"--doc: {why}")
+        text = doc.read_text(encoding="utf-8")
+        for tag, block in card.items():
+            if doc_markers("pipeline", tag)[0] in text:
+                write_marked_block(doc, *doc_markers("pipeline", tag), block)
+        if DOC_MARKERS[0] in text:
+            if report is None:
+                raise ValueError(f"--doc: {doc} holds the evaluation report's markers, but {root} has no report "
+                                 "(its evaluate stage has not run, or ran without doc: true)")
+            fig_src, fig_dir = root / "figures" / "evaluation", doc.parent / "figures" / doc.stem
+            for old in (fig_dir.rglob("*") if fig_dir.is_dir() else ()):  # only an earlier report's figures go
+                if old.is_file() and old.suffix in FIGURE_SUFFIXES:
+                    old.unlink()
+            if fig_src.is_dir():
+                shutil.copytree(fig_src, fig_dir, dirs_exist_ok=True)
+            prefix = os.path.relpath(fig_dir, doc.parent).replace(os.sep, "/") + "/"
+            write_marked_block(doc, *DOC_MARKERS, report.replace("](figures/evaluation/", f"]({prefix}"))
+        written.append(doc)
+    if claims is not None:
+        src = root / "claims.md"
+        if not src.is_file():
+            raise ValueError(f"--claims: {root} has no claims.md (its evaluate stage has not run with doc: true)")
+        written.append(write_text_atomic(claims, src.read_text(encoding="utf-8")))
+    return written
+
+
+__all__ = ["TAGS", "doc_problem", "model_card", "publish_docs"]
