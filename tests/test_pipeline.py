@@ -135,7 +135,7 @@ def test_doc_writes_the_model_card_from_the_run(reference, tmp_path, monkeypatch
     page = tmp_path / "README.md"
     page.write_text("# Checkpoints\nhand-written\n" + "".join(
         f"<!-- BEGIN pipeline: {t} -->\nold\n<!-- END pipeline: {t} -->\nkept {t}\n"
-        for t in ("distillation", "finetune", "stages")))
+        for t in ("distillation", "chatter", "finetune", "stages")))
     assert _pipeline(out, "--resume", "--doc", str(page)) == 0
     text = page.read_text()
     assert "hand-written" in text and "kept stages" in text and "\nold\n" not in text
@@ -148,6 +148,18 @@ def test_doc_writes_the_model_card_from_the_run(reference, tmp_path, monkeypatch
     assert f"| {ft['iterations_run']} ({ft['best_iteration']}) |" in text
     rec = json.loads((out / "pipeline.json").read_text())
     assert f"| {rec['stages']['data']['cpu_s']:.0f} |" in text
+    # the chatter row of the tiny data, against a direct count (numpy, by episode)
+    import numpy as np
+
+    from learngame.data.records import load_dataset
+
+    steps = load_dataset(out / "data")
+    a, ep = steps["pursuer", "action"].numpy(), steps["episode"].numpy()
+    ang = np.degrees(np.arccos(np.clip((a[1:] * a[:-1]).sum(1) / np.linalg.norm(a[1:], axis=1)
+                                       / np.linalg.norm(a[:-1], axis=1), -1, 1)))
+    same = ep[1:] == ep[:-1]
+    mean_turn = ang[same].mean()
+    assert f"| `data` | pursuer `pure_pursuit` | 16 | {len(ep)} | {mean_turn:.1f} |" in text
     # the evaluation report (its figures beside the page) and the claims table are the run's too
     docs = tmp_path / "docs"
     docs.mkdir()

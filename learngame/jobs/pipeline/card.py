@@ -6,6 +6,9 @@ table), so ``learngame pipeline ... --doc checkpoints/README.md`` rewrites the c
 
 - ``distillation``: every distilled file's closed-loop validation against its expert (the distill job's own
   end-of-run metrics, :mod:`learngame.evaluation.imitation`; one run, on the job's held-out scenarios);
+- ``chatter``: how often each expert of the generated datasets turns by more than 30 deg between consecutive
+  decisions (fixed speeds: an RHC player that must hold still alternates its heading), which puts a floor under a
+  feedback policy's heading error (:func:`learngame.evaluation.imitation.expert_turns`);
 - ``finetune``: every fine-tuned file's start, opponent, best iteration and held-out outcome rates (the
   fine-tuning job's selection games: its ``eval.seed``, not the acceptance suite);
 - ``stages``: every stage's wall and CPU seconds and load.
@@ -23,7 +26,7 @@ from typing import Any
 
 from learngame.policies.checkpoint import read_header
 
-TAGS = ("distillation", "finetune", "stages")
+TAGS = ("distillation", "chatter", "finetune", "stages")
 
 
 def _pct(x: Any) -> str:
@@ -88,6 +91,49 @@ def distillation_block(record: dict[str, Any], root: Path) -> str:
     return "\n".join(rows)
 
 
+CHATTER_DEG = 30.0
+"""A decision "chatters" when the expert turned by more than this since its previous command or before its next."""
+
+
+def chatter_block(record: dict[str, Any], root: Path) -> str:
+    import torch
+
+    from learngame.data.records import load_dataset, read_manifest
+    from learngame.evaluation.imitation import expert_turns
+    from learngame.game.events import Outcome
+
+    rows = ["| dataset (stage) | expert | episodes | decisions | mean turn (deg) | decisions turning > 30 deg | "
+            "in capture episodes | in timeout episodes |", "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for name, m in record["stages"].items():
+        if m["job"] != "generate":
+            continue
+        folder = root / name
+        steps = load_dataset(folder)
+        game = read_manifest(folder)["config"]["game"]
+        n_eps = int(steps["episode"].unique().numel())
+        for player in ("pursuer", "evader"):
+            if player not in steps.keys():
+                continue
+            turn_prev, turn_next = expert_turns(steps[player, "action"], steps["episode"])
+            chat = torch.maximum(turn_prev, turn_next) > CHATTER_DEG
+            first = torch.ones_like(steps["episode"], dtype=torch.bool)
+            first[1:] = steps["episode"][1:] != steps["episode"][:-1]
+            turns = turn_prev[~first]
+
+            def frac(mask, chat=chat):
+                return f"{100 * float(chat[mask].float().mean()):.1f}%" if bool(mask.any()) else "n/a"
+
+            strategy = game[player]["strategy"]
+            rows.append(f"| `{name}` | {player} `{strategy}` | {n_eps} | {steps.batch_size[0]} | {float(turns.mean()):.1f} | "
+                        f"{frac(torch.ones_like(chat))} | {frac(steps['outcome'] == int(Outcome.capture))} | "
+                        f"{frac(steps['outcome'] == int(Outcome.timeout))} |")
+    rows.append("")
+    rows.append(f"A decision counts when the expert turned by more than {CHATTER_DEG:.0f} deg since its previous command "
+                "or before its next one in the same episode (the distillation table's \"smooth states\" leave those "
+                "out); mean turn: between consecutive decisions of an episode.")
+    return "\n".join(rows)
+
+
 def finetune_block(record: dict[str, Any], root: Path) -> str:
     rows = ["| file | start | opponent (frozen) | config | iterations (best) | held-out capture / P coll. / E coll. / "
             "timeout (%) | wall, CPU |",
@@ -130,8 +176,8 @@ def model_card(root: str | Path) -> dict[str, str]:
     """``{tag: markdown}`` for the run folder ``root`` (its ``pipeline.json`` and ``checkpoints/``)."""
     root = Path(root)
     record = json.loads((root / "pipeline.json").read_text())
-    return {"distillation": distillation_block(record, root), "finetune": finetune_block(record, root),
-            "stages": stages_block(record)}
+    return {"distillation": distillation_block(record, root), "chatter": chatter_block(record, root),
+            "finetune": finetune_block(record, root), "stages": stages_block(record)}
 
 
 
