@@ -543,7 +543,10 @@ def test_shipped_checkpoints_load_and_act(path):
     player = header["player"]
     ds = header["dataset"]
     if "started_from" in ds:  # fine-tuned: provenance of the distilled start, which names its expert
-        assert ds["started_from"]["sha256"] and ds["started_from"]["path"].startswith("checkpoints/")
+        import hashlib
+
+        shipped = {hashlib.sha256(p.read_bytes()).hexdigest(): p.name for p in SHIPPED}
+        assert ds["started_from"]["sha256"] in shipped, f"{path.name} started from a file that is not shipped"
         ds = ds["started_from"]["dataset"]
     else:
         assert "outcome_agreement" in header["metrics"]

@@ -1,17 +1,15 @@
-# The recipe of the shipped files (checkpoints/README.md "Commands", docs/evaluation.md): every checkpoint
-# of checkpoints/ and the acceptance report, from nothing. It runs for hours on 2 cores (the 3072-episode
-# dataset alone took ~38 min wall in two processes); check what it would run with
+# The recipe of the shipped files: every checkpoint of checkpoints/, docs/evaluation.md, docs/claims.md and the
+# generated tables of checkpoints/README.md, from nothing (they ARE this config's output: checkpoints/README.md,
+# "How they were made"). About 1 h 50 min of CPU on 2 cores (README, "The whole chain in one command").
 #   learngame pipeline --config configs/pipeline/shipped.yaml --dry-run
-#   learngame pipeline --config configs/pipeline/shipped.yaml --out runs/pipeline-shipped [--resume]
+#   OMP_NUM_THREADS=1 learngame pipeline --config configs/pipeline/shipped.yaml --out runs/pipeline-shipped [--resume]
+#   learngame pipeline --config configs/pipeline/shipped.yaml --out runs/pipeline-shipped --resume \
+#       --doc checkpoints/README.md --doc docs/evaluation.md --claims docs/claims.md   # runs nothing, writes the pages
 # Its files land in <out>/checkpoints/ under the shipped names (the repository's checkpoints/ is never written).
 #
-# What it reproduces. Dataset chunks depend on (seed, chunk) alone: 3072 episodes in chunks of 512 are the six
-# chunks the shipped generator run finished (it asked for 4096 and was stopped after 6 of 8); the E_d data is
-# its first chunk of 256. The BC rounds (*_bc.pt) draw nothing from the DAgger mixture, so they follow from the
-# data and the seed. Not bit-identical to the shipped files: the DAgger rounds (their mixture draws per rollout
-# batch since issue 13, so the aggregates behind *_dagger.pt and evader_ed_dagger.pt differ) and the fine-tuned
-# files (trained at commits 7dd35d4 / a0b7da8; HEAD's code gives other numbers on the same config), and with
-# them the evaluation report. Overrides that were given on the shipped command lines are repeated here.
+# Dataset chunks depend on (seed, chunk) alone: 3072 RHC-vs-RHC episodes in chunks of 512 and 256 episodes against
+# E_d. Overrides that were given on the earlier shipped command lines are kept here (policy.memory=false, the
+# refits' dagger.rounds=0).
 name: pipeline-shipped
 out: runs/pipeline-shipped
 seed: 0
