@@ -3,6 +3,8 @@
 - :mod:`~learngame.experts.spec`: every constant and shared option (the game's settings) once.
 - :mod:`~learngame.experts.problems`: the inner problems (P/E argmin/argmax, E_d) with closed-form derivatives.
 - :mod:`~learngame.experts.linalg`: batched modified Cholesky and Steihaug-Toint CG.
+- :mod:`~learngame.experts.linear_model`: an opponent model linear in the plan (a target linearised along a nominal
+  plan, the planned best responses of :mod:`learngame.exploit.planned`) with closed-form derivatives of E_d's payoff.
 - :mod:`~learngame.experts.torch_backend.solver`: batched augmented-Lagrangian trust-region Newton solver with multi-start.
 - :mod:`~learngame.experts.torch_backend.gauss_seidel`: Pursuer_Game / Evader_Game (Gauss-Seidel) and E_d.
 - :mod:`~learngame.experts.numba_backend.kernels`, :mod:`~learngame.experts.numba_backend.games`: the same solver and loop compiled
