@@ -1,6 +1,6 @@
 # The recipe of the shipped files: every checkpoint of checkpoints/, docs/evaluation.md, docs/claims.md and the
 # generated tables of checkpoints/README.md, from nothing (they ARE this config's output: checkpoints/README.md,
-# "How they were made"). About 1 h 50 min of CPU on 2 cores (README, "The whole chain in one command").
+# "How they were made"). 6,833 s of CPU (1 h 54 min; 89 min wall in two processes on 2 cores: README).
 #   learngame pipeline --config configs/pipeline/shipped.yaml --dry-run
 #   OMP_NUM_THREADS=1 learngame pipeline --config configs/pipeline/shipped.yaml --out runs/pipeline-shipped [--resume]
 #   learngame pipeline --config configs/pipeline/shipped.yaml --out runs/pipeline-shipped --resume \
