@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     from learngame.jobs.pipeline.card import doc_problem, publish_docs
 
     for doc in args.doc:
-        why = doc_problem(out, doc)
+        why = doc_problem(doc)
         if why is not None:
             raise ValueError(f"--doc: {why}")
     claim_from_args(args, "pipeline", resumable=True, out=out)  # before any work: another run needs a flag

@@ -25,7 +25,8 @@ def prev_positions(own0: Tensor, own_path: Tensor) -> Tensor:
     return torch.cat([own0.unsqueeze(-2), own_path[..., :-1, :]], -2)
 
 
-def _flat(lead: torch.Size, t: Tensor, *tail: int) -> Tensor:
+def flatten_lead(lead: torch.Size, t: Tensor, *tail: int) -> Tensor:
+    """``t`` broadcast to ``lead + tail`` with the leading axes flattened into one (the solver's rows)."""
     return t.expand(lead + tail).reshape((-1,) + tail)
 
 
@@ -56,9 +57,9 @@ def ltv_model(x_opp0: Tensor, own_path: Tensor, own0: Tensor, speed: Tensor, dt:
     ``x_hat^{m} = x_nom^{m} + sum_i Phi_{m,i} de^i``, ``de^i`` the player's deviation from the nominal position
     the model reacted to at step ``i``."""
     lead, N = own_path.shape[:-2], own_path.shape[-2]
-    ctx = _flat(lead, context, context.shape[-1])
+    ctx = flatten_lead(lead, context, context.shape[-1])
     nom_prev, nom, Phi = _unpack(ctx, N)
-    de = prev_positions(_flat(lead, own0, 2), own_path.reshape(-1, N, 2)) - nom_prev
+    de = prev_positions(flatten_lead(lead, own0, 2), own_path.reshape(-1, N, 2)) - nom_prev
     return (nom + torch.einsum("lmiab,lib->lma", Phi, de)).reshape(lead + (N, 2))
 
 
@@ -103,4 +104,4 @@ def ltv_derivs(T: dict[str, Tensor], theta: Tensor, X: Tensor, norm_derivs) -> t
     return f, grad, hess
 
 
-__all__ = ["ltv_context", "ltv_derivs", "ltv_model", "prev_positions"]
+__all__ = ["flatten_lead", "ltv_context", "ltv_derivs", "ltv_model", "prev_positions"]

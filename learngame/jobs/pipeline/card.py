@@ -196,7 +196,7 @@ def _report_block(root: Path) -> str | None:
     return text.split(begin, 1)[1].split(end, 1)[0].strip("\n")
 
 
-def doc_problem(root: str | Path, doc: str | Path) -> str | None:
+def doc_problem(doc: str | Path) -> str | None:
     """Why ``doc`` cannot take any of the run's blocks (``None``: it can): it must hold the markers of the card's
     blocks or of the evaluation report (and those it holds must be well formed)."""
     from learngame.evaluation.report import DOC_MARKERS
@@ -234,7 +234,7 @@ def publish_docs(root: str | Path, docs: list[str | Path], claims: str | Path | 
     report = _report_block(root)
     written = []
     for doc in map(Path, docs):
-        why = doc_problem(root, doc)
+        why = doc_problem(doc)
         if why is not None:
             raise ValueError(f"--doc: {why}")
         text = doc.read_text(encoding="utf-8")
