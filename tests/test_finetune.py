@@ -365,12 +365,57 @@ def test_cli_finetune_progress_flags_reach_the_evaluation(tiny_runs, monkeypatch
     [("rounds=[referee]", "rounds"), ("evader.strategy=flee", "evader.strategy"), ("iterations=0", "iterations"),
      ("pursuer_loss.risk_weight=-1", "pursuer_loss.risk_weight"), ("evader_loss.game=E_x", "evader_loss.game"),
      ("true_rho.radius=[0.2,0.1]", "true_rho.radius"), ("optim.lr=0", "optim.lr"), ("bogus=1", "bogus"),
-     ("state_grad_clip=0", "state_grad_clip"), ("eval.every=0", "eval.every")],
+     ("state_grad_clip=0", "state_grad_clip"), ("eval.every=0", "eval.every"), ("eval.select=best", "eval.select")],
 )
 def test_config_errors_name_the_key(override, key):
     extra = ["rounds=[evader]"] if key == "evader.strategy" else []
     with pytest.raises(ConfigError, match=f"^{key}"):
         load_finetune_config(TINY, extra + [override])
+
+
+def test_win_selection_needs_the_held_out_outcomes():
+    with pytest.raises(ConfigError, match="^eval.select: 'win' needs"):
+        load_finetune_config(TINY, ["eval.select=win", "eval.outcomes=false"])
+
+
+def test_win_selection_keeps_the_evaluation_with_the_highest_true_world_win_rate(tmp_path):
+    """``eval.select=win``: the round keeps the weights of the evaluation with the highest win rate of the trained
+    player in the true world (capture or evader collision for the pursuer), the held-out loss breaking ties --
+    recomputed here from the evaluation rows with a plain loop; the checkpoint's header says the same."""
+    s = finetune(load_finetune_config(TINY, ["eval.select=win", "eval.every=5", "scenario.t_max=12.0"]),
+                 out=tmp_path / "win")  # the shipped distilled pursuer: his capture rate moves with the iterations
+    evals = s["evals"]
+    assert [e["iteration"] for e in evals] == [0, 5, 10, 15, 20]
+    best = None
+    for e in evals:
+        win = e["true_capture_rate"] + e["true_evader_collision_rate"]
+        if best is None or win > best[0] or (win == best[0] and e["val_loss"] < best[1]):
+            best = (win, e["val_loss"], e["iteration"])
+    header = read_header(s["checkpoints"]["pursuer"])
+    assert header["dataset"]["best_iteration"] == best[2] == evals[-1]["best_iteration"]
+    assert header["metrics"]["iteration"] == best[2]
+    assert min(evals, key=lambda e: e["val_loss"])["iteration"] != best[2]  # here the two rules disagree
+
+
+def test_early_stopping_compares_tuples_lexicographically_and_restores_the_best():
+    from learngame.training.fit import EarlyStopping
+
+    net = torch.nn.Linear(1, 1, bias=False)
+    stop = EarlyStopping(net, patience=2)
+    for step, (score, w) in enumerate([((-0.5, 3.0), 1.0), ((-0.75, 9.0), 2.0), ((-0.75, 4.0), 3.0),
+                                       ((-0.5, 0.0), 4.0)]):
+        with torch.no_grad():
+            net.weight.fill_(w)
+        stopped = stop.update(score, step)
+    assert stop.best == (-0.75, 4.0) and stop.best_step == 2 and not stopped
+    stop.restore()
+    assert float(net.weight.detach()) == 3.0
+    again = EarlyStopping(net, patience=2)
+    again.load_state_dict(json.loads(json.dumps({k: v for k, v in stop.state_dict().items() if k != "best_state"}))
+                          | {"best_state": stop.best_state})
+    assert again.best == (-0.75, 4.0) and again.bad == 1
+    assert again.update((-0.75, 3.5), 9) is False and again.best_step == 9  # the loss breaks the tie
+    assert again.update((-0.5, -1.0)) is False and again.update((-0.75, 3.5)) is True  # equal is not better
 
 
 @pytest.mark.parametrize("path", sorted((ROOT / "configs" / "finetune").rglob("*.yaml")), ids=lambda p: p.name)

@@ -54,6 +54,16 @@ class Outcome(IntEnum):
 EVENTS = tuple(o.name for o in Outcome.events())
 """``capture``, ``pursuer_collision``, ``evader_collision``, ``timeout``."""
 
+WIN_EVENTS = {"evader": ("pursuer_collision", "timeout"), "pursuer": ("capture", "evader_collision")}
+"""The terminal events each player gains from: a pursuer wins on capture or the evader's collision, an evader on a
+timeout or the pursuer's collision (the score of an episode for that player; exploitability, model selection)."""
+
+
+def wins(outcome: Tensor, player: str) -> Tensor:
+    """``True`` where ``player`` won the episode (:data:`WIN_EVENTS`), elementwise over outcome codes."""
+    a, b = (getattr(Outcome, n) for n in WIN_EVENTS[player])
+    return (outcome == a) | (outcome == b)
+
 
 def outcome_counts(outcome: Tensor | np.ndarray | Sequence[int]) -> dict[str, int]:
     """Episodes per outcome name, every one of :data:`EVENTS` (zeros included): the one outcome counter."""

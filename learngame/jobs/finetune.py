@@ -88,7 +88,7 @@ from learngame.training import (
 )
 from learngame.training.bookkeeping import RunSettings
 from learngame.training.fit import check_finite
-from learngame.training.shac import held_out, make_loss, world
+from learngame.training.shac import SELECT, best_evaluation, held_out, make_loss, selection_score, world
 
 # ======================================================================================================
 # Settings
@@ -123,12 +123,20 @@ class FinetuneEvalConfig:
     """Stop a round after this many evaluations without a better held-out loss (``None``: run all iterations)."""
     outcomes: bool = True
     """Also play the held-out games in the true world against the training opponent (rates for the curves)."""
+    select: str = "loss"
+    """Which held-out weights a round keeps: ``loss`` (the lowest held-out loss: the trained player's own
+    objective) or ``win`` (the highest true-world win rate of the trained player, ties broken by the loss: the
+    score of a best response, :mod:`learngame.exploit`; needs ``outcomes``). Iteration 0, the start, competes."""
 
     def validate(self, prefix: str = "eval") -> None:
         at_least(self.episodes, 1, f"{prefix}.episodes")
         at_least(self.every, 1, f"{prefix}.every")
         if self.patience is not None:
             at_least(self.patience, 1, f"{prefix}.patience")
+        if self.select not in SELECT:
+            raise ConfigError(f"{prefix}.select: must be one of {', '.join(SELECT)}, got {self.select!r}")
+        if self.select == "win" and not self.outcomes:
+            raise ConfigError(f"{prefix}.select: 'win' needs the held-out outcomes ({prefix}.outcomes: true)")
 
 
 @dataclass
@@ -266,7 +274,7 @@ def train_round(
         policy.net.eval()
         ev = {"round": r, "player": who, "iteration": it,
               **held_out(loss_module, sides, held, who, mode, cfg.eval.outcomes)}
-        stop = stopper.update(ev["val_loss"], it)
+        stop = stopper.update(selection_score(ev, who, cfg.eval.select), it)
         ev["best_iteration"] = stopper.best_step
         evals.append(ev)
         if on_eval is not None:
@@ -310,7 +318,7 @@ def train_round(
             for k in ("loss", "grad_norm", *terms.keys()):
                 logger.log_scalar(f"train/{who}/{k}", float(row[k]), step=it)
         if bar is not None:
-            bar.set_postfix(loss=f"{row['loss']:.4g}", best=f"{stopper.best:.4g}")
+            bar.set_postfix(loss=f"{row['loss']:.4g}", best=f"{stopper.best_step}")
         if it % cfg.eval.every == 0 or it == cfg.iterations:
             if evaluate(it):
                 break
@@ -382,10 +390,10 @@ def finetune(cfg: FinetuneConfig, out: str | Path | None = None, root: str | Pat
         rows += r_rows
         evals += r_evals
         timings.append(round(time.perf_counter() - t0, 2))
-        best = min(r_evals, key=lambda e: e["val_loss"])
+        best = best_evaluation(r_evals, who, cfg.eval.select)
         opp = getattr(cfg, OTHER[who])
         dataset = {
-            "source": "differentiable rollouts (trainers/finetune.py)", "started_from": starts[who],
+            "source": "differentiable rollouts (learngame finetune: learngame/jobs/finetune.py)", "started_from": starts[who],
             "round": r, "rounds": list(cfg.rounds), "iterations_run": r_rows[-1]["iteration"] if r_rows else 0,
             "best_iteration": best["iteration"], "opponent": to_dict(opp),
             "opponent_state": "fine-tuned in an earlier round of this run" if OTHER[who] in cfg.rounds[:r] else "as given",

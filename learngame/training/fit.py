@@ -86,20 +86,28 @@ def make_scheduler(opt: torch.optim.Optimizer, s: OptimSettings, total: int) -> 
 
 
 class EarlyStopping:
-    """Keep the best weights of ``module`` by a score (lower is better); stop after ``patience`` bad checks."""
+    """Keep the best weights of ``module`` by a score (lower is better); stop after ``patience`` bad checks.
+
+    A score is a float, or a tuple compared lexicographically (e.g. ``(-win rate, loss)``: the loss breaks ties
+    of a rate counted on few games; ``min_delta`` applies to floats only)."""
 
     def __init__(self, module: nn.Module, patience: int | None, min_delta: float = 0.0) -> None:
         self.module = module
         self.patience = patience
         self.min_delta = min_delta
-        self.best = math.inf
+        self.best: float | tuple[float, ...] = math.inf
         self.best_state = copy.deepcopy(module.state_dict())
         self.bad = 0
         self.best_step: int | None = None
 
-    def update(self, score: float, step: int | None = None) -> bool:
+    def _better(self, score: float | tuple[float, ...]) -> bool:
+        if isinstance(score, tuple):
+            return not isinstance(self.best, tuple) or score < self.best
+        return score < self.best - self.min_delta  # type: ignore[operator]
+
+    def update(self, score: float | tuple[float, ...], step: int | None = None) -> bool:
         """Record ``score`` of the current weights; returns True when the run should stop."""
-        if score < self.best - self.min_delta:
+        if self._better(score):
             self.best, self.best_state, self.bad, self.best_step = score, copy.deepcopy(self.module.state_dict()), 0, step
             return False
         self.bad += 1
@@ -113,7 +121,9 @@ class EarlyStopping:
         return {"best": self.best, "best_state": self.best_state, "bad": self.bad, "best_step": self.best_step}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.best, self.best_state, self.bad = float(state["best"]), state["best_state"], int(state["bad"])
+        best = state["best"]
+        self.best = tuple(float(b) for b in best) if isinstance(best, (list, tuple)) else float(best)
+        self.best_state, self.bad = state["best_state"], int(state["bad"])
         self.best_step = state.get("best_step")
 
 

@@ -12,7 +12,7 @@ import torch
 from tensordict import TensorDict
 
 from learngame.evaluation.metrics import outcome_counts
-from learngame.game.events import Outcome
+from learngame.game.events import WIN_EVENTS, Outcome
 from learngame.simulate import simulate
 from learngame.training.diff_rollout import Side, pursuer_world, rollout_episodes
 from learngame.training.losses import EvaderLoss, EvaderObjective, PursuerLoss, PursuerObjective, total_loss
@@ -29,6 +29,30 @@ def make_loss(who: str, net, reference, pursuer_loss: PursuerObjective, evader_l
 def world(who: str, params: TensorDict) -> TensorDict:
     """The params the trained player's games are played in (the pursuer's belief, or the true game)."""
     return pursuer_world(params) if who == "pursuer" else params
+
+
+SELECT = ("loss", "win")
+"""How a round picks its kept weights among the held-out evaluations (:func:`selection_score`)."""
+
+
+def selection_score(ev: dict[str, Any], who: str, select: str = "loss") -> float | tuple[float, float]:
+    """The score (lower is better) by which a round keeps its best held-out weights.
+
+    ``loss``: the held-out loss (the trained player's own objective, in his world). ``win``: ``(-win rate, loss)``
+    with the win rate of the trained player in the TRUE world (:data:`~learngame.game.events.WIN_EVENTS`: what
+    exploitability scores), the loss breaking ties of a rate counted on a few dozen games; needs the held-out
+    outcome rates (``eval.outcomes``)."""
+    if select == "loss":
+        return ev["val_loss"]
+    if select != "win":
+        raise ValueError(f"select: must be one of {SELECT}, got {select!r}")
+    rate = sum(ev[f"true_{name}_rate"] for name in WIN_EVENTS[who])
+    return (-rate, ev["val_loss"])
+
+
+def best_evaluation(evals: list[dict[str, Any]], who: str, select: str = "loss") -> dict[str, Any]:
+    """The held-out evaluation whose weights a round keeps (the first of equal scores, as the round's stopper)."""
+    return min(evals, key=lambda e: selection_score(e, who, select))
 
 
 @torch.no_grad()
