@@ -340,3 +340,29 @@ def test_tradeoff_labels_stay_inside_their_panel(tmp_path):
             tb = t.get_window_extent(renderer)
             assert box.x0 - 1 <= tb.x0 and tb.x1 <= box.x1 + 1 and box.y0 - 1 <= tb.y0 and tb.y1 <= box.y1 + 1, \
                 (t.get_text(), tb, box)
+
+
+def test_exploitability_bars_colour_each_kind_alike_in_both_panels(tmp_path, monkeypatch):
+    """The win-rate panel has 'best fixed' first; the gap panel has not: a kind keeps its colour across the two."""
+    import matplotlib.figure
+
+    from learngame.plotting import exploit as plot_exploit
+
+    row = {"player": "pursuer", "target": "T", "win": 0.5, "win_lo": 0.4, "win_hi": 0.6, "best_fixed_win": 0.4,
+           "gap": 0.1, "gap_lo": -0.1, "gap_hi": 0.3}
+    rows = [dict(row, kind=k) for k in ("learned", "planned", "best")]
+    seen = {}
+    real_save = plot_exploit.save
+
+    def keep(fig: matplotlib.figure.Figure, path, **kw):
+        for i, ax in enumerate(fig.axes):
+            for c in ax.containers:
+                if hasattr(c, "patches"):  # a BarContainer (the error bars are containers too)
+                    seen[(i, c.get_label())] = tuple(c.patches[0].get_facecolor())
+        return real_save(fig, path, **kw)
+
+    monkeypatch.setattr(plot_exploit, "save", keep)
+    assert plot_exploit.exploitability_bars(rows, tmp_path / "e.png").stat().st_size > 1000
+    for k in ("learned", "planned", "best"):
+        assert seen[(0, k)] == seen[(1, k)]
+    assert len({seen[(0, k)] for k in ("best fixed", "learned", "planned", "best")}) == 4
