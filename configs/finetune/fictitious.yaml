@@ -4,8 +4,8 @@
 # the highest win rate against the CURRENT opponent (eval.select=win), its start included; the trust regions pull
 # toward the shipped files. Budget: 400 windows x 128 games per round (a quarter of the shipped fine-tuning's).
 #   learngame finetune --config configs/finetune/fictitious.yaml --out runs/finetune-fictitious
-# Its pursuer's exploitability against the shipped one's, on the default exploit games:
-#   learngame exploit --config configs/exploit/fictitious.yaml --set "suite.pursuers[2].strategy=checkpoint:runs/finetune-fictitious/checkpoints/pursuer.pt"
+# Its pursuer's exploitability against the shipped one's, on the default exploit games (docs/exploitability.md):
+#   learngame exploit --config configs/exploit/fictitious.yaml --out runs/exploit-fictitious
 inherit: evader_ed.yaml
 name: finetune-fictitious
 rounds: [evader, pursuer, evader, pursuer]
