@@ -88,9 +88,9 @@ def test_a_chunk_whose_worker_always_dies_is_named_then_resume_completes_without
     out = tmp_path / "ray"
     fault = {"label": f"chunk 2 of {out}", "dir": str(tmp_path), "times": 99}
     monkeypatch.setenv("LEARNGAME_RAY_FAULT", json.dumps(fault))
-    with pytest.raises(ChunkFailedError, match=r"chunk 2 of .*died on all 2 attempts.*--resume"):
+    with pytest.raises(ChunkFailedError, match=r"chunk 2 of .*died on all 2 attempts.*--resume \[2 of 3 chunks"):
         generate(cheap_config(out), backend=Backend("ray", max_retries=1))
-    assert gen_mod.completed_chunks(out) == [0, 1]  # the others were finished and kept
+    assert gen_mod.completed_chunks(out) == [0, 1]  # the others ran to the end (not cancelled) and were kept
     before = {i: (gen_mod.chunk_dir(out, i) / "meta.json").stat().st_mtime_ns for i in (0, 1)}
     monkeypatch.delenv("LEARNGAME_RAY_FAULT")
     generate(cheap_config(out), resume=True, backend=ray_backend)
@@ -138,6 +138,15 @@ def test_run_chunks_keeps_order_and_names_a_failing_chunk(ray_backend):
         run_chunks(partial(operator.truediv, 1), [2, 0], ray_backend, label=lambda i: f"chunk {i}")
     with pytest.raises(ValueError, match="math domain error"):  # the library's one-line errors pass through
         run_chunks(math.sqrt, [1, -1], ray_backend)
+
+
+def test_a_failing_chunk_lets_the_chunks_in_flight_finish(ray_backend):
+    # chunk -1 fails at once (negative sleep); chunk 2.0 is still running then: it must finish, not be cancelled
+    seen = []
+    t0 = time.monotonic()
+    with pytest.raises(ValueError, match="non-negative"):
+        run_chunks(time.sleep, [-1.0, 2.0], ray_backend, on_result=lambda i, r: seen.append(i))
+    assert seen == [2.0] and time.monotonic() - t0 >= 2.0
 
 
 def test_distill_relabelling_on_ray_equals_local(ray_backend):

@@ -8,8 +8,10 @@ Ray's retry of a task whose worker died for free (``docs/scaling.md``).
 
 Faults: a task whose worker process dies (killed, OOM, node lost) is resubmitted by Ray up to
 ``Backend.max_retries`` times; after that the driver raises :class:`ChunkFailedError` naming the chunk. An
-exception raised by the chunk function itself is not retried (it is deterministic) and ends the run with the
-chunk named; the remaining tasks are cancelled. ``LEARNGAME_RAY_FAULT`` injects a worker death for the tests.
+exception raised by the chunk function itself is not retried (it is deterministic). Either way the other chunks
+still run to the end (their work is kept: a dataset chunk on disk, for ``--resume``) and then the first failure
+is raised, naming the chunk and the others that failed; only Ctrl-C cancels the chunks in flight.
+``LEARNGAME_RAY_FAULT`` injects a worker death for the tests.
 """
 
 from __future__ import annotations
@@ -103,20 +105,41 @@ def run_ray(
     cwd = os.getcwd()
     refs = {task.remote(fn_ref, item, label(item), backend.cpus_per_task, fault, cwd): k for k, item in enumerate(items)}
     results: dict[int, Any] = {}
+    failed: list[tuple[str, BaseException]] = []
     pending = list(refs)
     try:
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             for ref in done:
                 k = refs[ref]
-                results[k] = _get(ref, label(items[k]), backend)
+                try:
+                    results[k] = _get(ref, label(items[k]), backend)
+                except (ChunkFailedError, *PASS_THROUGH) as e:  # drain: the chunks in flight finish and are kept
+                    failed.append((label(items[k]), e))
+                    continue
                 if on_result is not None:
                     on_result(items[k], results[k])
     except BaseException:
-        for ref in pending:  # a failed chunk or Ctrl-C: stop the rest now
+        for ref in pending:  # Ctrl-C or a failing driver callback: stop the rest now
             ray.cancel(ref, force=True)
         raise
+    if failed:
+        raise _first_failure(failed, len(items))
     return [results[k] for k in range(len(items))]
+
+
+def _first_failure(failed: list[tuple[str, BaseException]], n: int) -> BaseException:
+    """The first failed chunk's error; a :class:`ChunkFailedError` also says how many chunks finished and
+    which others failed (the library's one-line errors are re-raised as they are).
+
+    A failure does not cancel the other chunks: each is a whole unit of work (a written dataset chunk, an
+    evaluation group) that a cancel would throw away (``--resume`` keeps only complete chunks).
+    """
+    err = failed[0][1]
+    if not isinstance(err, ChunkFailedError):
+        return err
+    others = f"; also failed: {', '.join(w for w, _ in failed[1:])}" if len(failed) > 1 else ""
+    return ChunkFailedError(f"{err} [{n - len(failed)} of {n} chunks finished{others}]")
 
 
 def _get(ref: Any, what: str, backend: Backend) -> Any:
