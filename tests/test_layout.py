@@ -198,3 +198,13 @@ def test_every_module_has_a_layer():
     sources = read_sources()
     sources["learngame.newthing"] = ("", False)
     assert violations(sources) == ["learngame.newthing: in no layer of tests/test_layout.py LAYERS"]
+
+
+def test_the_tests_mirror_the_package():
+    """Every test folder (but ``fixtures``) is named for a subpackage of ``learngame``; tests at the top are
+    the cross-cutting ones (CLI, wheel, docs, layout)."""
+    packages = {p.name for p in (ROOT / "learngame").iterdir() if (p / "__init__.py").is_file()}
+    folders = {p.name for p in (ROOT / "tests").iterdir() if p.is_dir() and p.name not in ("fixtures", "__pycache__")}
+    assert folders and folders <= packages, sorted(folders - packages)
+    for folder in folders:
+        assert list((ROOT / "tests" / folder).glob("test_*.py")), f"tests/{folder}/ holds no test file"

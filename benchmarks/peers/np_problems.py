@@ -16,7 +16,7 @@ variables ``theta [N]``; positions ``x^{k+i} = x^k + a sum_{j<=i} [cos theta_j, 
 
 Gradients (minimised sense) and the constraint Jacobian are closed forms: position-space gradients
 ``G_i`` are chained to headings by ``grad_j = a c'_j . sum_{i>=j} G_i`` (``c'_j = [-sin, cos]``); E_d's by a
-hand-written adjoint through the pure-pursuit recursion. ``tests/test_peers.py`` checks every value
+hand-written adjoint through the pure-pursuit recursion. ``tests/experts/test_peers.py`` checks every value
 against the torch problems to 1e-12 and every derivative against finite differences.
 """
 

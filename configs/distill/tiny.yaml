@@ -1,4 +1,4 @@
-# Tiny, solver-free distillation used by tests/test_distill.py: the "expert" is pure pursuit against a
+# Tiny, solver-free distillation used by tests/training/test_distill.py: the "expert" is pure pursuit against a
 # fleeing evader, so a run takes seconds. It exercises BC, DAgger, the run directory and the evaluation.
 #   learngame distill --config configs/distill/tiny.yaml --out runs/distill-tiny
 name: distill-tiny

@@ -1,4 +1,4 @@
-# Tiny fine-tuning run used by tests/test_finetune.py: seconds on one core. Give the start checkpoint with
+# Tiny fine-tuning run used by tests/training/test_finetune.py: seconds on one core. Give the start checkpoint with
 #   --set pursuer.strategy=checkpoint:PATH   (any pursuer policy; the evader flees: an expert, constant actions)
 name: finetune-tiny
 rounds: [pursuer]

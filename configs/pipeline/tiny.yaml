@@ -1,4 +1,4 @@
-# The whole chain in seconds, solver-free (used by tests/test_pipeline.py): pure pursuit vs a fleeing evader
+# The whole chain in seconds, solver-free (used by tests/jobs/test_pipeline.py): pure pursuit vs a fleeing evader
 # as the "experts", a 32-32 network, a few epochs, one DAgger round and its refit on the aggregate, a short
 # fine-tuning of the pursuer against the learned evader, and a four-scenario evaluation of the published files.
 #   learngame pipeline --config configs/pipeline/tiny.yaml --out runs/pipeline-tiny

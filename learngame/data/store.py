@@ -1,6 +1,6 @@
 """How a chunked expert dataset lives on disk safely: the writer lock, durable chunks, verification.
 
-Used by :mod:`learngame.jobs.generate` (writing) and :mod:`learngame.data.records` (reading); the guarantees (README "Guarantees", ``tests/test_faults.py``):
+Used by :mod:`learngame.jobs.generate` (writing) and :mod:`learngame.data.records` (reading); the guarantees (README "Guarantees", ``tests/data/test_faults.py``):
 
 - **One writer per chunk.** :func:`acquire_writer` takes an exclusive ``flock`` on
   ``OUT/.writers/shard-K-of-N.lock`` (holding the writer's pid, host, start time and command) while holding

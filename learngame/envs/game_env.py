@@ -27,7 +27,7 @@ What a policy may read (:func:`policy_keys`): its own group's ``observation`` an
 ``done``/``terminated``/``truncated``/``outcome``/``t_event``, never the other group and never the
 ``"referee"`` group, which carries the truth the pursuer must not see. A torchrl module for the pursuer is
 ``TensorDictModule(net, in_keys=[("pursuer", "observation")], out_keys=[("pursuer", "action")])``; the leak
-test in ``tests/test_envs.py`` checks that every key in ``policy_keys("pursuer")`` is bit-identical when only
+test in ``tests/envs/test_envs.py`` checks that every key in ``policy_keys("pursuer")`` is bit-identical when only
 the true ``rho`` changes. Each group holds one agent, so its tensors carry no agent dimension (torchrl's
 multi-agent modules with ``n_agents=1`` need an ``unsqueeze(-2)``).
 

@@ -3,7 +3,7 @@
 Every PettingZoo-speaking library (and torchrl's ``PettingZooWrapper``) can train on it. One game, both
 players act at once, advanced by the same step as the batched torchrl env
 (:func:`learngame.envs.game_env.game_transition`: projection onto the speed circle, the referee, the zero-sum
-reward of :mod:`learngame.envs.game_env`); ``tests/test_pettingzoo.py`` checks that the two agree step for step
+reward of :mod:`learngame.envs.game_env`); ``tests/envs/test_pettingzoo.py`` checks that the two agree step for step
 and runs ``pettingzoo.test.parallel_api_test``.
 
 - observation of each agent: ONLY its information set (:mod:`learngame.game.info`), packed in the layout of

@@ -491,7 +491,7 @@ def write_run(result, out: str | Path, doc: str | Path | None = None, argv: list
 STATISTICS_SECTION = """## Statistics
 
 All of it is `learngame/evaluation/stats.py` (tested against independent implementations in
-`tests/test_stats.py`); `distill --evaluate`, `finetune --evaluate` and `simulate --episodes` use the same code.
+`tests/evaluation/test_stats.py`); `distill --evaluate`, `finetune --evaluate` and `simulate --episodes` use the same code.
 
 - **Paired design.** One table of episodes (scenario x true-rho draw) is played by every pairing: the same
   initial positions, nominal obstacle, risk weight (unless a pursuer entry overrides it) and TRUE obstacle.

@@ -6,7 +6,7 @@ two strategies is measured on the same games. The pairings run in a few batched 
 (:func:`learngame.rollout.rollout` with :class:`learngame.rollout.RowSplit`, :func:`plan_groups`): each
 strategy is called once per step with every running game of every pairing of its group, which is what makes
 the planning experts affordable. The groups are fixed by the suite, so the numbers do not depend on how many
-worker processes play them (tests/test_evaluation.py checks it).
+worker processes play them (tests/evaluation/test_evaluation.py checks it).
 
 Size (~580 lines): the suite's construction (entries, scenario table, pairings, groups) and its play are one
 design (the groups decide both what is built and how it is played), so they stay together; the statistics

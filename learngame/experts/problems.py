@@ -24,7 +24,7 @@ linear in ``x_p - x_w`` (eqs. pe_Sg, Sg_speed, Sg_heading): its 2x2 matrix is re
 E_d against pure pursuit has a closed-form adjoint Hessian; any other pursuer model is differentiated by
 autograd. Everything the solver evaluates per iteration is a pure function of a tensor dict
 (:meth:`HorizonProblem.tensors`) and a static :class:`ProblemSpec`, so it can be compiled
-(:mod:`learngame.experts.torch_backend.solver`). ``tests/test_experts.py`` checks values against ``rhc_risk`` and the
+(:mod:`learngame.experts.torch_backend.solver`). ``tests/experts/test_experts.py`` checks values against ``rhc_risk`` and the
 derivatives against autograd.
 
 Smoothing. Newton needs second derivatives, so inside the solver the payoff norms are
@@ -32,7 +32,7 @@ Smoothing. Newton needs second derivatives, so inside the solver the payoff norm
 (``pp_smooth``); :meth:`HorizonProblem.objective` is always the exact, unsmoothed game objective.
 
 Size (~530 lines): each objective and constraint sits next to its closed-form gradient and Hessian (the
-pairs tests/test_experts.py checks against autograd); splitting values from derivatives would separate what
+pairs tests/experts/test_experts.py checks against autograd); splitting values from derivatives would separate what
 must change together.
 """
 

@@ -5,7 +5,7 @@ source of truth. On a CPU a single state costs them microseconds of dispatch per
 all, while the arithmetic is a few dozen flops; a hot path that decides one state at a time (a deployed
 controller, the learned policies' batch-1 path in :mod:`learngame.policies.fast`) calls these scalar twins
 instead. Each mirrors its torch function line by line and is checked against it to 1e-12 in
-``tests/test_fastpath.py`` (every relevance function, both parametrisations).
+``tests/policies/test_fastpath.py`` (every relevance function, both parametrisations).
 """
 
 from __future__ import annotations

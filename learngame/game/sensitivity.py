@@ -194,7 +194,7 @@ def relevance_derivatives(z: Tensor, name: str = "logistic") -> tuple[Tensor, Te
     the left derivative is taken, as autograd of ``clamp(max=0)`` does. Logistic ``s(1-s)``:
     ``gamma' = s(1-s)(1-2s)``, ``gamma'' = s(1-s)(1-6s+6s^2)``; Gaussian ``e^{-z^2}``: ``-2z gamma``,
     ``(4z^2-2) gamma``; hat ``max(0, 1-|z|)``: ``sign`` on ``|z| < 1``, 0; Cauchy ``1/(1+z^2)``:
-    ``-2z gamma^2``, ``(6z^2-2) gamma^3``. ``tests/test_sensitivity.py`` checks them against autograd.
+    ``-2z gamma^2``, ``(6z^2-2) gamma^3``. ``tests/game/test_sensitivity.py`` checks them against autograd.
     """
     if name not in RELEVANCE_FUNCTIONS:
         raise ValueError(f"unknown relevance function {name!r}; choose from {sorted(RELEVANCE_FUNCTIONS)}")

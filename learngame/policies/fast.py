@@ -12,7 +12,7 @@ This module computes the SAME numbers from the packed tensor of :mod:`learngame.
   :mod:`learngame.policies.onnx_graph`, is tested against this module).
 - a numba kernel (:func:`_decide_rows`) for small CPU batches: the features row by row with the game's
   scalar formulas (:mod:`learngame.game.scalar`) and the MLP with BLAS matrix-vector products, in float32
-  on the same float32 input as the network. ``tests/test_fastpath.py`` checks it against the torch module
+  on the same float32 input as the network. ``tests/policies/test_fastpath.py`` checks it against the torch module
   and both against ``act`` on held-out information sets for every shipped checkpoint.
 
 :class:`FastPolicy` picks between them (``small_batch``) and is an ordinary :class:`Strategy`, so simulate,
@@ -293,7 +293,7 @@ class PackedStrategy(MemoryRows, Strategy):
 class FastPolicy(PackedStrategy):
     """A checkpoint's policy on the fast path: ``decide(packed [B, D]) -> world unit heading [B, 2]``.
 
-    The same decisions as :class:`~learngame.policies.mlp.PolicyStrategy` (``tests/test_fastpath.py``).
+    The same decisions as :class:`~learngame.policies.mlp.PolicyStrategy` (``tests/policies/test_fastpath.py``).
     Batches up to ``small_batch`` rows on a CPU go through the numba kernel (microseconds per decision);
     larger CPU batches take the kernel's features and torch's network; other devices run :class:`FusedPolicy`
     (no autograd). :meth:`decide_numpy` is the

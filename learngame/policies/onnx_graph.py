@@ -12,7 +12,7 @@ It is the ONNX twin of :func:`learngame.policies.features.pursuer_columns` / ``e
 same formulas in a different association order: differences of a few float64 ulps, invisible after the
 network's float32 input cast) followed by :class:`~learngame.policies.mlp.HeadingPolicy` in float32 exactly as
 torch evaluates it (cast, ``(f - mean) / std``, the layers, ``y / max(|y|, 1e-12)``) and the rotation back to
-the world axes. ``tests/test_export.py`` checks it against ``act`` for every shipped checkpoint and against
+the world axes. ``tests/policies/test_export.py`` checks it against ``act`` for every shipped checkpoint and against
 the torch module for every architecture option (world / los features, memory, activations).
 """
 

@@ -4,7 +4,7 @@ At batch 1 the torch version (:func:`learngame.shield.geometry.project_heading`)
 which costs microseconds of dispatch on a CPU; a shield is meant to add little to a learned decision. This
 is the SAME computation as scalar loops (model obstacle ``x_w0 + rho_m (t + i dt)`` as in
 :func:`learngame.game.dynamics.obstacle_position`, positions ``x + i dt c h``, the arcs, their endpoints, the
-max-min candidates), compiled once per machine (``cache=True``). ``tests/test_shield.py`` checks it against
+max-min candidates), compiled once per machine (``cache=True``). ``tests/shield/test_shield.py`` checks it against
 the torch version (same headings to 1e-12, same status codes).
 """
 

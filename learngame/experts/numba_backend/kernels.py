@@ -8,7 +8,7 @@ exact Hessian, the Gill-Murray-Wright modified Cholesky certifying that no negat
 line-search variant (modified Newton step, the batched ladder evaluated lazily), inexact inner solves, multiplier/penalty schedule, duplicate-start pruning, the smoothing continuation and
 the multi-start choice by the exact objective -- written as scalar loops over one instance and compiled
 by numba (``cache=True``: compiled once per machine, then loaded in ~1 s). It serves CPU tensors in
-float64 through :func:`learngame.experts.torch_backend.solver.solve_multistart`; ``tests/test_experts.py`` checks it
+float64 through :func:`learngame.experts.torch_backend.solver.solve_multistart`; ``tests/experts/test_experts.py`` checks it
 against the torch solver (same objective values and derivatives to 1e-12, same solutions).
 
 The formulas mirror :mod:`learngame.experts.problems` line by line (which cites the paper and is checked

@@ -37,7 +37,7 @@ from learngame.training.losses import (
     total_loss,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "configs" / "finetune" / "tiny.yaml"
 
 

@@ -18,7 +18,7 @@ from learngame.experts.strategies import DeceptiveSettings, RHCSettings
 from learngame.experts.torch_backend.gauss_seidel import GSOptions, inner_problem_starts, solve_game
 from learngame.experts.torch_backend.solver import SolverOptions, _iteration_fn, numba_rows, solve_multistart
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 from tests.fixtures.slsqp import GAMES, random_info, random_inner_problems  # noqa: E402
 
 D = torch.float64
@@ -56,7 +56,7 @@ KERNEL_CASES = [(g, "paper") for g in GAMES] + [(g, "capture") for g in CAPTURE]
 @pytest.mark.parametrize("game,objective", KERNEL_CASES)
 def test_numba_kernels_equal_the_torch_problem_functions(game, objective):
     """Objective, gradient, Hessian and the modified Newton step of the numba backend == the torch closed
-    forms (which tests/test_experts.py checks against autograd of learngame.game)."""
+    forms (which tests/experts/test_experts.py checks against autograd of learngame.game)."""
     M, N = 16, 7
     prob, base = random_inner_problems(game, M, N=N, seed=3, objective=objective)
     prob.smooth = torch.full((M,), 1e-3, dtype=D)
@@ -219,7 +219,7 @@ def test_both_backends_reproduce_the_stored_parity_set():
     Gauss-Seidel loop (P_o, P_r Cartesian and polar, E_o; cold and warm) and E_d, the numba backend reproduces the
     stored decisions and the torch backend makes the same ones: equal values everywhere, and equal plans except
     where the optimum is a continuum of equal-value plans (E_d's pure deception; P_o's reachable targets)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
     from tests.fixtures import parity
 
     stored = parity.load()

@@ -18,7 +18,7 @@ from learngame.paper.run import run_case
 from learngame.paper.tables import DOC_TOOL, markdown_table
 from learngame.strategies.base import PurePursuit
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 BASELINES = [
     "pursuer.strategy=pure_pursuit", "pursuer.settings={}", "evader.strategy=flee", "evader.settings={}",
 ]

@@ -33,7 +33,7 @@ from learngame.policies.features import from_frame, policy_frame, policy_input_d
 from learngame.policies.packing import info_columns, info_dim, pack_info, unpack_info
 from learngame.strategies.base import Flee, PurePursuit
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CHECKPOINTS = sorted(glob.glob(str(ROOT / "checkpoints" / "*.pt")))
 INFO = {"pursuer": pursuer_info, "evader": evader_info}
 FP32_TOL = 2e-5

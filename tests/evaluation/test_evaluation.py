@@ -24,7 +24,7 @@ from learngame.infra.config import ConfigError
 from learngame.strategies.base import PurePursuit
 from learngame.strategies.registry import register
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CKPT = ROOT / "checkpoints"
 
 

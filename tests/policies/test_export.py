@@ -27,9 +27,9 @@ from learngame.policies.export import (
 from learngame.policies.packing import LAYOUT_VERSION, info_columns, pack_info
 from learngame.simulate import simulate, summarize
 from learngame.strategies.registry import make_strategy
-from tests.test_fastpath import CHECKPOINTS, _held_out, _reference64
+from tests.policies.test_fastpath import CHECKPOINTS, _held_out, _reference64
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PURSUER = str(ROOT / "checkpoints" / "pursuer_risk_finetuned.pt")
 EVADER = str(ROOT / "checkpoints" / "evader_ed_dagger.pt")
 INFO = {"pursuer": pursuer_info, "evader": evader_info}

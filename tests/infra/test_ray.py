@@ -27,12 +27,12 @@ from learngame.data.records import load_dataset, load_episodes
 from learngame.infra.scale import Backend, ChunkFailedError, run_chunks
 from learngame.jobs.generate import generate
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 from tests.fixtures.cheap_generate import CHEAP, CONFIG, assert_same, cheap_config  # noqa: E402
 
 pytestmark = pytest.mark.xdist_group("ray")  # one worker runs them all: one local Ray cluster, not one per worker
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")

@@ -30,7 +30,7 @@ from learngame.strategies.base import Flee, PurePursuit, Strategy
 from learngame.training.dagger import Aggregate, rollout_relabel
 from learngame.training.losses import angular_loss, cosine_loss
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs" / "distill"
 TINY = CONFIGS / "tiny.yaml"
 

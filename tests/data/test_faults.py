@@ -60,7 +60,7 @@ from learngame.policies import checkpoint as ckpt
 from learngame.simulate import simulate
 from learngame.strategies.base import Flee, PurePursuit, Strategy
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "configs" / "generate.yaml"
 SHIPPED = REPO / "checkpoints" / "pursuer_risk_dagger.pt"
 CHEAP = [

@@ -20,7 +20,7 @@ from learngame.plotting.scene import episode_gif, plot_episode, plot_snapshots, 
 from learngame.simulate import simulate
 from learngame.strategies.base import Flee, PurePursuit
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 

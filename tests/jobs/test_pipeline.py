@@ -16,7 +16,7 @@ from learngame.cli import main
 from learngame.policies.checkpoint import load_policy, read_header
 from learngame.training.bookkeeping import TrainingRun
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "configs" / "pipeline" / "tiny.yaml"
 STAGES = ("data", "pursuer", "pursuer_refit", "evader", "finetune_pursuer", "evaluate")
 PUBLISHED = ("pursuer_risk_bc.pt", "pursuer_risk_dagger.pt", "pursuer_risk_finetuned.pt", "evader_eo_dagger.pt")

@@ -26,7 +26,7 @@ from learngame.strategies import make_strategy
 from learngame.strategies.base import Strategy
 from learngame.strategies.registry import register
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 class _Into(Strategy):

@@ -18,7 +18,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from benchmarks.bench_symmetry import ISSUE_TABLE, chase, symmetric_starts  # noqa: E402
 from learngame.experts.torch_backend.gauss_seidel import GSOptions, solve_game  # noqa: E402

@@ -21,7 +21,7 @@ from learngame.policies.features import evader_features, feature_dim, pursuer_fe
 from learngame.simulate import simulate
 from learngame.strategies.base import Flee, PurePursuit
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 from tests.fixtures.cheap_generate import CHEAP, CONFIG, assert_same, cheap_config  # noqa: E402
 
 

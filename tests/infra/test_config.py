@@ -80,7 +80,7 @@ def test_yaml_inherit_and_unknown_file(tmp_path: Path):
 
 
 def test_every_shipped_game_config_loads():
-    root = Path(__file__).resolve().parents[1] / "configs"
+    root = Path(__file__).resolve().parents[2] / "configs"
     files = [root / "default.yaml", root / "distribution.yaml", *sorted((root / "paper").glob("*.yaml"))]
     for path in files:
         assert path.is_file(), path
@@ -211,7 +211,7 @@ def test_raising_max_steps_allows_long_games():
 
 
 def test_cli_keeps_quotes_and_generate_names_the_full_key(capsys):
-    config = str(Path(__file__).resolve().parents[1] / "configs" / "generate.yaml")
+    config = str(Path(__file__).resolve().parents[2] / "configs" / "generate.yaml")
     assert _cli_error(capsys, "simulate", "--set", "scenario.eps='abc'") == "scenario.eps: expected a number, got 'abc'"
     msg = _cli_error(capsys, "generate", "--config", config, "--set", "game.pursuer.strategy=nope", "--out", "unused")
     assert msg.startswith("game.pursuer.strategy: unknown strategy 'nope'")

@@ -20,7 +20,7 @@ from learngame.policies.checkpoint import load_policy
 from learngame.training.bookkeeping import TrainingRun
 from learngame.training.losses import BCLoss
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "configs" / "distill" / "tiny.yaml"
 FAST = ["bc_episodes=16", "dagger.episodes=8", "dagger.rounds=1", "eval.episodes=6", "epochs=5", "dagger.epochs=4",
         "plots=false", "patience=50"]

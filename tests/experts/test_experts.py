@@ -29,7 +29,7 @@ from learngame.infra.config import ConfigError
 from learngame.simulate import simulate, summarize
 from learngame.strategies.registry import make_strategy
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 from tests.fixtures.slsqp import GAMES, random_info, random_inner_problems, reference_starts, slsqp_solve  # noqa: E402
 
 D = torch.float64

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from benchmarks.peers import adapter  # noqa: E402
 from benchmarks.peers.instances import INNER_GAMES, sample_inner  # noqa: E402
@@ -157,7 +157,7 @@ def test_peer_strategy_plays_like_the_expert_in_simulate():
     from learngame.game.scenario import scenario_params
     from learngame.simulate import simulate
 
-    cfg = load_game_config(Path(__file__).resolve().parents[1] / "configs" / "paper" / "DOC_colli.yaml",
+    cfg = load_game_config(Path(__file__).resolve().parents[2] / "configs" / "paper" / "DOC_colli.yaml",
                            ["scenario.t_max=0.3"])
     params = scenario_params(cfg.scenario, 2)
     peer = PeerStrategy("pursuer", "rhc", cfg.pursuer.settings, cfg.scenario)

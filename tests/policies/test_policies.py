@@ -533,7 +533,7 @@ def test_memory_pursuer_unchanged_when_only_true_rho_changes():
     assert torch.equal(a["u"][both], b["u"][both])
 
 
-SHIPPED = sorted((Path(__file__).resolve().parents[1] / "checkpoints").glob("*.pt"))
+SHIPPED = sorted((Path(__file__).resolve().parents[2] / "checkpoints").glob("*.pt"))
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
