@@ -65,6 +65,8 @@ class ProblemSpec(NamedTuple):
     """``model`` is :func:`pure_pursuit_rollout` (closed-form derivatives, compilable)."""
     capture: bool = False
     """The capture-aware payoff :func:`capture_payoff` instead of the paper's ``J = |x^{k+N} - y|``."""
+    lure: bool = False
+    """Deceptive kind with the collision lure ``alpha_c C`` (``HorizonProblem.alpha_c``; autograd derivatives)."""
 
 
 def _ex(t: Tensor, extra: int) -> Tensor:
@@ -218,6 +220,20 @@ def _pursuit_path(spec: ProblemSpec, T: dict[str, Tensor], X: Tensor, smooth: bo
     return spec.model(xp0, X, x0, u_c, dt)
 
 
+LURE_SOFTMIN = 0.05
+"""Temperature (distance units) of the soft minimum inside the solver's collision lure (exact min reported)."""
+
+
+def lure(xh: Tensor, w: Tensor, tau: float | None = None) -> Tensor:
+    """``C = -min_i |x_hat_p^{k+i} - w^{k+i}|`` ``[...]``: minus the modelled pursuer's closest approach to the
+    obstacle centres over the horizon (a best response's lure: larger when he is predicted to run into it). With
+    ``tau`` the minimum is the smooth ``-tau logsumexp(-d / tau)`` (a lower bound within ``tau log N``)."""
+    d = torch.linalg.vector_norm(xh - w, dim=-1)
+    if tau is None:
+        return -d.amin(-1)
+    return tau * torch.logsumexp(-d / tau, -1)
+
+
 def value(spec: ProblemSpec, T: dict[str, Tensor], theta: Tensor) -> Tensor:
     """Smoothed objective ``F`` to minimise, ``[M, ...]`` for ``theta [M, ..., N]``."""
     X = positions(T, theta)
@@ -227,7 +243,10 @@ def value(spec: ProblemSpec, T: dict[str, Tensor], theta: Tensor) -> Tensor:
         xh = _pursuit_path(spec, T, X, smooth=True)
         J = _smooth_norm(xh[..., -1, :] - X[..., -1, :], sm)
         D = -_smooth_norm(xh[..., -1, :] - _ex(T["w_end"], extra), sm)
-        return -(_ex(T["alpha_o"], extra) * J + _ex(T["alpha_d"], extra) * D)
+        F = -(_ex(T["alpha_o"], extra) * J + _ex(T["alpha_d"], extra) * D)
+        if spec.lure:
+            F = F - _ex(T["alpha_c"], extra) * lure(xh, _ex(T["w"], extra), LURE_SOFTMIN)
+        return F
     if spec.capture:
         J = capture_payoff(_smooth_norm(X - _ex(T["path"], extra), sm), T["eps"], T["c_dt"], T["soft"])
     else:
@@ -244,7 +263,9 @@ def derivs(spec: ProblemSpec, T: dict[str, Tensor], theta: Tensor, GX: Tensor, H
     terms (the solver's constraint penalty) are given by their position derivatives ``[M, N, 2(, 2)]``."""
     step = T["speed"] * T["dt"]
     if spec.kind == "deceptive":
-        if spec.builtin_model:
+        if spec.lure:  # the closed forms below are E_d's payoff only
+            f, gf, hf = _autograd_derivs(spec, T, theta)
+        elif spec.builtin_model:
             f, gf, hf = _pure_pursuit_derivs(T, theta)
         elif spec.model is ltv_model:
             f, gf, hf = ltv_derivs(T, theta, positions(T, theta), _norm_derivs)
@@ -405,6 +426,10 @@ class HorizonProblem:
     """``[M]`` weight of ``J`` (deceptive kind)."""
     alpha_d: Tensor | None = None
     """``[M]`` weight of ``D`` (deceptive kind)."""
+    alpha_c: Tensor | None = None
+    """``[M]`` weight of the collision lure ``C = -min_i |x_hat_p^{k+i} - w^{k+i}|`` (his closest predicted approach
+    to the obstacle centres ``w`` of the horizon; deceptive kind, :func:`lure`). ``None``: E_d's payoff (Sec. 5.1);
+    the planned best response's ``alpha_c`` (:mod:`learngame.exploit.planned`) sets it."""
     relevance_name: str = "logistic"
     smooth: Tensor | float = 1e-6
     """``delta [M]`` of the smoothed payoff norm used inside the solver (exact norms are reported)."""
@@ -440,7 +465,8 @@ class HorizonProblem:
     def spec(self) -> ProblemSpec:
         return ProblemSpec(self.kind, self.kind == "pursuer" and self.risk_P is not None, self.relevance_name,
                            self.pursuer_model, self.pursuer_model is pure_pursuit_rollout,
-                           self.path is not None and self.kind != "deceptive")
+                           self.path is not None and self.kind != "deceptive",
+                           self.kind == "deceptive" and self.alpha_c is not None)
 
     def _tensor_fields(self) -> list[str]:
         return [n for n in _FIELD_NAMES if isinstance(getattr(self, n), Tensor)]
@@ -493,7 +519,8 @@ class HorizonProblem:
             xh = self.pursuit_path(theta)
             J = torch.linalg.vector_norm(xh[:, -1] - X[:, -1], dim=-1)
             D = -torch.linalg.vector_norm(xh[:, -1] - self.w_end, dim=-1)
-            return self.alpha_o * J + self.alpha_d * D
+            out = self.alpha_o * J + self.alpha_d * D
+            return out if self.alpha_c is None else out + self.alpha_c * lure(xh, self.w)
         if self.spec.capture:
             J = capture_payoff(torch.linalg.vector_norm(X - self.path, dim=-1), self.eps, self.c_dt, self.soft)
         else:

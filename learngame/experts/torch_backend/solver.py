@@ -184,7 +184,7 @@ def _iteration_fn(spec: ProblemSpec, use_compile: bool, device: torch.device, ba
     """The iteration for ``spec`` and ``method``: compiled (cached per spec, device type, backend and method)
     or eager."""
     eager = _tr_iteration if method == "trust_region" else _iteration
-    if not use_compile or not spec.builtin_model:
+    if not use_compile or not spec.builtin_model or spec.lure:
         return eager
     key = (spec.kind, spec.risk, spec.relevance_name, spec.capture, device.type, backend, method)
     if device.type in _COMPILE_FAILED:
@@ -599,9 +599,10 @@ def use_numba(prob: HorizonProblem, opts: SolverOptions) -> bool:
     """Whether :func:`solve_multistart` runs on the numba backend for ``prob`` (see ``SolverOptions.backend``)."""
     if opts.backend == "torch":
         return False
-    ok = prob.x0.device.type == "cpu" and prob.spec.builtin_model and numba_available()
+    ok = prob.x0.device.type == "cpu" and prob.spec.builtin_model and not prob.spec.lure and numba_available()
     if opts.backend == "numba" and not ok:
-        raise ValueError("solver backend 'numba' needs CPU tensors, the built-in pursuer model and numba installed")
+        raise ValueError("solver backend 'numba' needs CPU tensors, the built-in pursuer model (E_d's payoff) and "
+                         "numba installed")
     return ok
 
 
