@@ -74,11 +74,8 @@ class OracleResponder(PlannedResponder):
         return super().act_rows(info, rows)
 
     def model_context(self, info: TensorDict) -> Tensor:
-        ctx = pack_context(info, self.target_player)  # Q = 0, Cartesian: the two columns replaced below
         rows = torch.arange(info.batch_size[0]) if self._rows is None else self._rows.cpu()
-        Q, polar = self.true_Q[rows].to(ctx), self.true_polar[rows].to(ctx)
-        # pack_context's column order (learngame.exploit.models.CONTEXT["pursuer"]): ..., Q (4 columns), polar
-        return torch.cat([ctx[:, :-5], Q.reshape(-1, 4), polar.unsqueeze(-1)], -1)
+        return pack_context(info, self.target_player, self.true_Q[rows], self.true_polar[rows])
 
 
 def prediction_errors(res, N: int) -> dict[str, float]:
@@ -130,8 +127,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     params, S, K = scen.params, args.sampled, suite.monte_carlo.K
     scenario = suite.scenarios.scenario
     spec = f"checkpoint:{args.target}"
-    settings = dict(cfg.planned.settings)
-    settings.update(next(v for v in cfg.planned.variants("evader") if v.name == args.variant).settings)
+    settings = cfg.planned.variant_settings("evader", args.variant)
     for item in args.set:
         key, _, val = item.partition("=")
         settings[key] = yaml.safe_load(val)
